@@ -17,7 +17,7 @@ Repeated-measures statistics of one dependent variable (one within factor, one s
 The study report of a data folder (``navstudy report DATA``):
 
 * :mod:`analysis.logread` — fast reading of the analysed topics of a trial log (falls back to
-  ``experiment.recording.read_trial`` for anything unusual);
+  ``experiment.log.recording.read_trial`` for anything unusual);
 * :mod:`analysis.trial_table` — every trial's metrics recomputed from the logged messages, cross-checked
   against ``/trial/outcome``; the latest complete attempt per participant × scenario × condition; the
   files not analysed and why;

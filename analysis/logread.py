@@ -1,6 +1,6 @@
 """Fast reading of the topics the analysis needs from a trial log (MCAP), as numpy-ready columns.
 
-:func:`experiment.recording.read_trial` decodes every message of every topic through the ``mcap``
+:func:`experiment.log.recording.read_trial` decodes every message of every topic through the ``mcap``
 library's record classes and a heap merge; on a 400 s trial at 20 Hz (≈ 41 000 messages, with the
 large ``/scene`` updates) that takes ≈ 2.4 s, so a study of 80 trials would take minutes. The
 analysis needs only a few topics, so :func:`read_log` does this instead for a *finished* file (ends in
@@ -14,7 +14,7 @@ the MCAP footer and magic, name not ``.partial``):
 * orders each topic by log time (stable, as ``read_trial`` does).
 
 Anything else — a ``.partial`` file, no footer, a damaged record, an unknown compression, a message
-that is not JSON — falls back to :func:`experiment.recording.read_trial` (with its salvage and its
+that is not JSON — falls back to :func:`experiment.log.recording.read_trial` (with its salvage and its
 notes), so the contract of that function is kept: same metadata, same payloads in the same order,
 same ``complete`` / ``salvaged`` flags. ``tests/analysis/test_trial_table.py`` holds the two readers
 equal on the same files.
@@ -33,9 +33,9 @@ import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Metadata
 
-from experiment import log_format as lf
-from experiment.metrics import METRIC_TOPICS, LogData, Topic, log_data
-from experiment.recording import PARTIAL_SUFFIX, read_trial
+from experiment.log import format as lf
+from experiment.log.metrics import METRIC_TOPICS, LogData, Topic, log_data
+from experiment.log.recording import PARTIAL_SUFFIX, read_trial
 
 #: The topics the trial table and the figures use: those the metrics are computed from.
 ANALYSIS_TOPICS: tuple[str, ...] = METRIC_TOPICS
@@ -57,8 +57,8 @@ class _FallbackError(Exception):
 def read_log(path: str | Path, topics: Iterable[str] = ANALYSIS_TOPICS) -> LogData:
     """The ``topics`` of the trial log at ``path`` (see the module docstring).
 
-    Raises what :func:`experiment.recording.read_trial` raises for a file that cannot be read at all
-    (``FileNotFoundError``, ``experiment.recording.CorruptLogError``).
+    Raises what :func:`experiment.log.recording.read_trial` raises for a file that cannot be read at all
+    (``FileNotFoundError``, ``experiment.log.recording.CorruptLogError``).
     """
     path = Path(path)
     wanted = frozenset(topics)

@@ -59,7 +59,7 @@ from analysis.trial_table import (
     scenario_order,
     trial_series,
 )
-from experiment.metrics import scenario_kind
+from experiment.log.metrics import scenario_kind
 
 SIMULATED_NOTICE = "SIMULATED PARTICIPANTS — pilot data, not a study result"
 WITHIN, SUBJECT = "condition", "participant"

@@ -9,7 +9,7 @@ everything that is not analysed is named in :attr:`TrialTable.problems` with the
 files (aborted attempts), salvaged (killed / truncated) files, unreadable files, counterfactual re-runs,
 superseded attempts, attempts the registry records as not complete, withdrawn participants.
 
-The metrics and their definitions are those of :mod:`experiment.metrics` (one definition for the
+The metrics and their definitions are those of :mod:`experiment.log.metrics` (one definition for the
 analysis, ``navstudy inspect`` and replay).
 """
 
@@ -31,8 +31,8 @@ import pandas as pd
 from analysis.errors import AnalysisError
 from analysis.logread import read_log
 from analysis.tables import PAPER_LEVELS
-from experiment import log_format as lf
-from experiment.metrics import (
+from experiment.log import format as lf
+from experiment.log.metrics import (
     METRICS,
     MONITORING,
     POWER_GRID,

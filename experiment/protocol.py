@@ -19,10 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from experiment.closed_loop import PlantConfig
-from experiment.controller import ControllerConfig
-from experiment.scenarios import MonitoringConfig, PowerGridConfig, canonical_scenario
-from experiment.sensing import SensorModel, marker_positions
+import protocols
+from experiment.control.controller import ControllerConfig
+from experiment.control.sensor_model import SensorModel, marker_positions
+from experiment.world.plant import PlantConfig
+from experiment.world.scenarios import MonitoringConfig, PowerGridConfig, canonical_scenario
 
 SCENARIO_NAMES = ("power_grid", "infrastructure_monitoring")
 
@@ -117,7 +118,7 @@ FIELDS: dict[str, dict[str, tuple[str, Any, str]]] = {
         "user_leash": ("pos", math.inf, "largest distance of usr_d from the controlled point (anti-windup), m"),
         "v_min": ("pos", 0.15, "flatness-regularity threshold, m/s"),
         "beta": ("pos", 1.0, "feedback gain β of eq. (5)"),
-        "feedback_projection": ("choice:user|paper", "user", "see experiment.controller"),
+        "feedback_projection": ("choice:user|paper", "user", "see experiment.control.controller"),
     },
     "feedback": {
         "arrow_scale": ("pos", 1.0, "arrow length per unit of f_usr, m"),
@@ -308,8 +309,8 @@ def _build(v: dict[str, dict[str, Any]], text: str, source: str) -> Protocol:
 
 
 def protocols_dir() -> Path:
-    """The shipped ``protocols/`` folder (beside the packages in a checkout)."""
-    return Path(__file__).resolve().parent.parent / "protocols"
+    """The shipped ``protocols/`` folder (package data: in a checkout or in an installed wheel)."""
+    return protocols.folder()
 
 
 def resolve_protocol_path(name_or_path: str | Path) -> Path:

@@ -9,7 +9,7 @@ One control step of dt (the protocol's control rate), simulated time t → t + d
 1. the operator sees what a participant sees — the *estimated* robot, the path, the controlled point,
    the scenario's display (next switch; tiles shown visited), the arrow (CG-V) or the force on the hand
    (CG-H) computed at the previous step — and the device returns u_h (and whether the operator ends it);
-2. :func:`experiment.closed_loop.advance`: robot, sensor, EKF, controller (the control points move);
+2. :func:`experiment.world.plant.advance`: robot, sensor, EKF, controller (the control points move);
 3. the scenario applies its rules to the real and the estimated robot's step segments (events);
 4. the step's messages are written (the low-rate /path and /scene at their own rates; events flush);
 5. the trial ends when the scenario is done (the fourth switch; the operator ending #2), or at the time
@@ -27,16 +27,16 @@ from pathlib import Path
 import numpy as np
 
 from experiment import build_id
-from experiment import log_format as lf
-from experiment.closed_loop import advance, initial_state
-from experiment.conditions import Condition, get_condition
-from experiment.controller import Controller
+from experiment.control.conditions import Condition, get_condition
+from experiment.control.controller import Controller
+from experiment.control.ekf import lambda_min_information
 from experiment.devices import InputDevice
-from experiment.ekf import lambda_min_information
+from experiment.log import format as lf
+from experiment.log.recording import TrialWriter
 from experiment.operators.model import Observation
 from experiment.protocol import Protocol
-from experiment.recording import TrialWriter
-from experiment.scenarios import MonitoringState, PowerGridState
+from experiment.world.plant import advance, initial_state
+from experiment.world.scenarios import MonitoringState, PowerGridState
 
 
 class DeviceDataError(ValueError):

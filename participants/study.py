@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import protocols
 from participants.errors import StudyFileError
 
 METHODS = ("williams", "random")
@@ -93,7 +94,7 @@ def default_protocol_path() -> Path:
     local = Path("protocols") / "study.toml"
     if local.is_file():
         return local
-    return Path(__file__).resolve().parents[1] / "protocols" / "study.toml"
+    return protocols.shipped("study")
 
 
 # --------------------------------------------------------------------------------------------------

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from experiment import cli
+from experiment.app import cli
 from experiment.protocol import load_protocol
 
 KEYS = {

@@ -4,17 +4,17 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from experiment.ekf import EKFState, lambda_min_information, nees, predict, update
-from experiment.robot import unicycle_step, wrap_angle
-from experiment.sensing import (
+from experiment.control.ekf import EKFState, lambda_min_information, nees, predict, update
+from experiment.control.sensor_model import (
     SensorModel,
     distance_weight,
     distance_weight_derivative,
     measurement_jacobian,
-    sense,
     squared_distances,
 )
-from experiment.spline import SampledBasis, circle_through_pose, evaluate
+from experiment.control.spline import SampledBasis, circle_through_pose, evaluate
+from experiment.control.unicycle import unicycle_step, wrap_angle
+from experiment.world.sensor import sense
 
 SENSOR = SensorModel.paper()
 

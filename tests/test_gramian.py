@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from experiment.controller import Controller, ControllerConfig
-from experiment.ekf import EKFState, predict, update
-from experiment.gramian import (
+from experiment.control.controller import Controller, ControllerConfig
+from experiment.control.ekf import EKFState, predict, update
+from experiment.control.gramian import (
     constructibility_gramian,
     log_schatten_gramian_and_gradient,
     schatten_log_norm,
@@ -16,9 +16,10 @@ from experiment.gramian import (
     schatten_norm,
     state_transition,
 )
-from experiment.robot import unicycle_step
-from experiment.sensing import SensorModel, sense
-from experiment.spline import SampledBasis, circle_through_pose, evaluate
+from experiment.control.sensor_model import SensorModel
+from experiment.control.spline import SampledBasis, circle_through_pose, evaluate
+from experiment.control.unicycle import unicycle_step
+from experiment.world.sensor import sense
 
 SENSOR = SensorModel.paper()
 T = 20.0

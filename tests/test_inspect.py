@@ -6,14 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from experiment import cli
-from experiment import log_format as lf
+from experiment.app import cli
 from experiment.devices import SimulatedDevice
-from experiment.inspect_log import format_inspection, inspect_trial
+from experiment.log import format as lf
+from experiment.log.recording import read_trial
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import load_protocol, parse_protocol, protocols_dir
-from experiment.recording import read_trial
-from experiment.replay import trial_metrics
+from experiment.replay.inspect import format_inspection, inspect_trial
+from experiment.replay.verify import trial_metrics
 from experiment.trial import TrialInfo, run_trial
 
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from experiment import log_format as lf
+from experiment.log import format as lf
 
 # SHA-256 of the verbatim published schema files (see experiment/schemas/README.md).
 PINNED = {

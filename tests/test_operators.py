@@ -18,7 +18,7 @@ from experiment.operators import (
     sample_operator_params,
     sample_population,
 )
-from experiment.scenarios import MonitoringState, PowerGridState, tile_grid
+from experiment.world.scenarios import MonitoringState, PowerGridState, tile_grid
 
 DT = 0.01
 ANG = np.linspace(0.0, 2.0 * np.pi, 100, endpoint=False)

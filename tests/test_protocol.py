@@ -65,7 +65,7 @@ def test_missing_file_and_unknown_name(tmp_path: Path):
 
 
 def test_cli_reports_a_bad_protocol_without_a_traceback(tmp_path: Path, capsys):
-    from experiment.cli import main
+    from experiment.app.cli import main
 
     bad = tmp_path / "bad.toml"
     bad.write_text(GOOD.replace("samples = 64", "samples = 'many'"), encoding="utf-8")

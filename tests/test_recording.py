@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from experiment import log_format as lf
-from experiment.recording import (
+from experiment.log import format as lf
+from experiment.log.recording import (
     EXISTS_MESSAGE,
     PARTIAL_EXISTS_MESSAGE,
     CorruptLogError,
@@ -285,8 +285,8 @@ def test_flush_closes_the_chunk_on_demand(tmp_path):
 CHILD = textwrap.dedent(
     """
     import sys, time
-    from experiment import log_format as lf
-    from experiment.recording import TrialWriter
+    from experiment.log import format as lf
+    from experiment.log.recording import TrialWriter
     md = lf.trial_metadata(pseudonym="P09", scenario="power_grid", condition="N", seed=1, attempt=1,
                            operator="keyboard", protocol_toml="a = 1\\n", software_version="0.1.0",
                            time_limit_s=90.0)
@@ -320,7 +320,9 @@ def test_kill_minus_9_writer_is_salvaged(tmp_path):
         killed_after = time.monotonic() - t_start
     finally:
         proc.wait(timeout=10)
-    progress = [tuple(map(int, line.split())) for line in proc.stdout.read().splitlines() if line.strip()]
+    # the kill may cut the child's last line in half: only whole "k on_disk" lines count
+    progress = [tuple(map(int, fields)) for fields in map(str.split, proc.stdout.read().splitlines())
+                if len(fields) == 2]
     assert progress, "the writer wrote nothing in 2.5 s"
     steps_written, on_disk = progress[-1]
     assert proc.returncode == -signal.SIGKILL

@@ -13,14 +13,15 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from experiment import cli, replay_cli
-from experiment import log_format as lf
+from experiment.app import cli
+from experiment.app import replay_commands as replay_cli
 from experiment.devices import SimulatedDevice
+from experiment.log import format as lf
+from experiment.log.recording import TrialWriter, read_trial
 from experiment.operators.population import sample_operator_params
-from experiment.player import player_data, write_gif, write_html
 from experiment.protocol import load_protocol, parse_protocol, protocols_dir
-from experiment.recording import TrialWriter, read_trial
-from experiment.replay import (
+from experiment.replay.player import player_data, write_gif, write_html
+from experiment.replay.verify import (
     TrialFileError,
     counterfactual,
     first_field_difference,
@@ -340,7 +341,7 @@ def test_gif_export(trials, tmp_path, capsys, monkeypatch):
     assert not (trials["power_grid-CG-V"].with_suffix(".html")).exists()  # --gif alone: only the GIF
     with Image.open(out) as im:
         assert 1 <= im.n_frames <= 6 and im.format == "GIF"
-    monkeypatch.setattr("experiment.player.GIF_MAX_FRAMES", 4)
+    monkeypatch.setattr("experiment.replay.player.GIF_MAX_FRAMES", 4)
     gif = write_gif(trials["infrastructure_monitoring-CG-H"], tmp_path / "b.gif", frames=10_000)
     with Image.open(gif) as im:
         assert 1 <= im.n_frames <= 4

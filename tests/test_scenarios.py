@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from experiment.scenarios import (
+from experiment.world.scenarios import (
     MonitoringConfig,
     MonitoringState,
     PowerGridConfig,

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from experiment.cli import main
+from experiment.app.cli import main
 from experiment.protocol import protocols_dir
 from participants.registry import Registry
 
@@ -23,7 +23,7 @@ def _short_study(folder: Path, limits=(3.0, 3.0)) -> Path:
 
 
 def _run(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "experiment.cli", *args], capture_output=True, text=True, **kw)
+    return subprocess.run([sys.executable, "-m", "experiment.app.cli", *args], capture_output=True, text=True, **kw)
 
 
 def test_killed_session_resumes_and_completes_every_trial_exactly_once(tmp_path: Path):
@@ -31,7 +31,7 @@ def test_killed_session_resumes_and_completes_every_trial_exactly_once(tmp_path:
     data = tmp_path / "data"
     r = _run("participants", "add", "--data", str(data), "--protocol", str(study), "--simulated")
     assert r.returncode == 0, r.stderr
-    proc = subprocess.Popen([sys.executable, "-m", "experiment.cli", "session", "P01", "--data", str(data),
+    proc = subprocess.Popen([sys.executable, "-m", "experiment.app.cli", "session", "P01", "--data", str(data),
                              "--protocol", str(study), "--paced"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 90
     victim = None
@@ -91,7 +91,7 @@ def test_two_sessions_on_one_data_folder_at_the_same_time(tmp_path: Path):
     data = tmp_path / "data"
     for _ in range(2):
         assert _run("participants", "add", "--data", str(data), "--protocol", str(study), "--simulated").returncode == 0
-    procs = [subprocess.Popen([sys.executable, "-m", "experiment.cli", "session", who, "--data", str(data),
+    procs = [subprocess.Popen([sys.executable, "-m", "experiment.app.cli", "session", who, "--data", str(data),
                                "--protocol", str(study)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
              for who in ("P01", "P02")]
     for p in procs:

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from experiment.flatness import angular_rate, heading, speed
-from experiment.spline import SampledBasis, basis_matrix, basis_rows, circle_through_pose, evaluate
+from experiment.control.flatness import angular_rate, heading, speed
+from experiment.control.spline import SampledBasis, basis_matrix, basis_rows, circle_through_pose, evaluate
 
 N, T = 10, 20.0
 

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from experiment.closed_loop import PlantConfig, initial_state, run_fixed_point
-from experiment.conditions import CONDITIONS, get_condition
-from experiment.controller import Controller, ControllerConfig, ControllerState
-from experiment.robot import unicycle_step
-from experiment.spline import SampledBasis, circle_through_pose
+from experiment.control.conditions import CONDITIONS, get_condition
+from experiment.control.controller import Controller, ControllerConfig, ControllerState
+from experiment.control.spline import SampledBasis, circle_through_pose
+from experiment.control.unicycle import unicycle_step
+from experiment.world.plant import PlantConfig, initial_state, run_fixed_point
 
 T = 20.0
 
@@ -204,7 +204,7 @@ def test_the_compiled_step_computes_what_the_task_and_stack_methods_say(user_tas
 def _held_then_reversed(leash: float, push: float = 3.0, seconds: float = 5.0):
     """The operator pushes the point at ``push`` m/s along +x (faster than point_rate_max) for ``seconds``,
     then reverses; returns usr_d − usr over time (the pull of the user task) and the reversal step."""
-    from experiment.closed_loop import advance
+    from experiment.world.plant import advance
 
     cfg = ControllerConfig(user_task="point", user_leash=leash)
     ctrl, plant = Controller(cfg), PlantConfig()

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiment import log_format as lf
 from experiment.devices import ReplayDevice, SimulatedDevice
+from experiment.log import format as lf
+from experiment.log.recording import CorruptLogError, read_trial, salvage
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import load_protocol, parse_protocol, protocols_dir
-from experiment.recording import CorruptLogError, read_trial, salvage
 from experiment.trial import run_trial
 
 
@@ -106,7 +106,7 @@ def test_an_existing_file_is_never_overwritten(tmp_path: Path):
 
 def test_trial_command_prints_outcome_and_file_and_never_overwrites(tmp_path: Path):
     env = {**os.environ}
-    args = [sys.executable, "-m", "experiment.cli", "trial", "--scenario", "power_grid", "--condition", "CG-H",
+    args = [sys.executable, "-m", "experiment.app.cli", "trial", "--scenario", "power_grid", "--condition", "CG-H",
             "--seed", "3", "--out", str(tmp_path), "--json",
             "--protocol", str(tmp_path / "p.toml")]
     text = (protocols_dir() / "power_grid.toml").read_text().replace("time_limit_s = 90.0", "time_limit_s = 4.0")
@@ -127,7 +127,7 @@ def test_killed_paced_trial_leaves_a_salvageable_file(tmp_path: Path):
     text = (protocols_dir() / "power_grid.toml").read_text()
     (tmp_path / "p.toml").write_text(text)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "experiment.cli", "trial", "--scenario", "power_grid", "--condition", "CG-V",
+        [sys.executable, "-m", "experiment.app.cli", "trial", "--scenario", "power_grid", "--condition", "CG-V",
          "--seed", "2", "--paced", "--out", str(tmp_path), "--protocol", str(tmp_path / "p.toml")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 

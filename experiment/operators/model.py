@@ -75,7 +75,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from experiment.scenarios import canonical_scenario
+from experiment.world.scenarios import canonical_scenario
 
 __all__ = ["Command", "Observation", "OperatorParams", "SimulatedOperator"]
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from experiment import log_format as lf
-from experiment.recording import TrialWriter
+from experiment.log import format as lf
+from experiment.log.recording import TrialWriter
 from participants.registry import QuestionnaireAnswers, Registry
 from participants.study import load_study
 

@@ -12,7 +12,7 @@ from statsmodels.stats.anova import AnovaRM
 from analysis import cli
 from analysis.errors import AnalysisError
 from analysis.rm_report import report_dict, rm_report
-from experiment.cli import main as run  # the command as a user runs it
+from experiment.app.cli import main as run  # the command as a user runs it
 
 REQUIRED = {
     "dv",
@@ -171,7 +171,7 @@ def test_command_prints_tables_and_writes_json(csv_file, tmp_path, capsys):
 
 
 def test_command_through_the_navstudy_dispatcher(csv_file, capsys):
-    from experiment.cli import main
+    from experiment.app.cli import main
 
     code = main(
         [

@@ -14,7 +14,7 @@ import studykit
 from analysis.report import SIMULATED_NOTICE, build_report
 from analysis.rm_report import report_dict
 from analysis.trial_table import NO_TRIALS
-from experiment.cli import main as run_cli  # the command as a user runs it
+from experiment.app.cli import main as run_cli  # the command as a user runs it
 from participants.registry import QuestionnaireAnswers, Registry
 
 METRICS_1 = ["completion_time_normalized", "lambda_min_info_mean", "perceived_effectiveness"]

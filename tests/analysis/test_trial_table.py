@@ -21,9 +21,9 @@ from analysis.trial_table import (
     read_trials,
     representative,
 )
-from experiment import log_format as lf
-from experiment.metrics import METRICS, compute_metrics, protocol_layout
-from experiment.recording import read_trial
+from experiment.log import format as lf
+from experiment.log.metrics import METRICS, compute_metrics, protocol_layout
+from experiment.log.recording import read_trial
 
 
 @pytest.fixture(scope="module")

@@ -134,7 +134,7 @@ def test_export_tables(registry, study, tmp_path):
 
 
 def test_the_navstudy_dispatcher_registers_the_commands(data, capsys):
-    from experiment.cli import main
+    from experiment.app.cli import main
 
     assert main(["participants", "add", "--data", str(data), "--id", "P05"]) == 0
     assert main(["participants", "show", "P06", "--data", str(data)]) == 2
@@ -200,7 +200,7 @@ def _add_from_cli(folder):
     import contextlib
     import io
 
-    from experiment.cli import main
+    from experiment.app.cli import main
 
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):

@@ -25,7 +25,7 @@ the operator's command at every control step on ``/operator/command`` (u_h and t
 
 Errors a person can act on (no such file, not an MCAP file, an MCAP file without navstudy metadata, an
 unusable logged protocol, an output that exists) raise :class:`TrialFileError`, a
-:class:`experiment.cli.UserError`: ``navstudy`` prints it as one line and exits with status 2.
+:class:`experiment.app.cli.UserError`: ``navstudy`` prints it as one line and exits with status 2.
 """
 
 from __future__ import annotations
@@ -41,14 +41,14 @@ from typing import Any
 import numpy as np
 
 from experiment import build_id
-from experiment import log_format as lf
-from experiment.cli import UserError
-from experiment.conditions import CONDITIONS, get_condition
+from experiment.control.conditions import CONDITIONS, get_condition
 from experiment.devices import InputExhaustedError, ReplayDevice
-from experiment.metrics import COUNT_METRICS, METRIC_TOPICS, compute_metrics, log_data
+from experiment.errors import UserError
+from experiment.log import format as lf
+from experiment.log.metrics import COUNT_METRICS, METRIC_TOPICS, compute_metrics, log_data
+from experiment.log.recording import CorruptLogError, TrialLog, partial_path, read_trial
 from experiment.operators.model import Command, Observation
 from experiment.protocol import Protocol, ProtocolError, parse_protocol
-from experiment.recording import CorruptLogError, TrialLog, partial_path, read_trial
 from experiment.trial import TrialInfo, TrialResult, run_trial
 
 __all__ = [
@@ -170,7 +170,7 @@ def _seed(log: TrialLog) -> int:
 def trial_metrics(log: TrialLog) -> tuple[dict, str]:
     """(metrics, where they come from): the logged /trial/outcome, or recomputed from the messages.
 
-    Recomputed (no outcome: a salvaged or aborted log) by :func:`experiment.metrics.compute_metrics`,
+    Recomputed (no outcome: a salvaged or aborted log) by :func:`experiment.log.metrics.compute_metrics`,
     the analysis's own definitions. A log that ends before its time limit with the task not done has
     ``completed`` None and ``ended_by`` "unknown" (the trial was cut, not finished), and no completion time.
     """

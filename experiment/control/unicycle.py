@@ -53,7 +53,7 @@ def _jacobians(q, q_next, u, dt):
 
 @njit(cache=True)
 def predict_kernel(q, P, u, dt, input_cov):
-    """q⁺ and P⁺ = F P Fᵀ + G Q_u Gᵀ (used by :func:`experiment.ekf.predict`)."""
+    """q⁺ and P⁺ = F P Fᵀ + G Q_u Gᵀ (used by :func:`experiment.control.ekf.predict`)."""
     q_next = _step(q, u, dt)
     F, G = _jacobians(q, q_next, u, dt)
     P_next = F @ P @ F.T + G @ input_cov @ G.T

@@ -14,7 +14,7 @@
     who, what, how long, complete or salvaged, channels with message counts, metrics, salvage notes.
 
 A person's mistake (no such file, not MCAP, not a navstudy log, an output that exists) is one line on
-stderr and exit status 2 (``experiment.cli.UserError``).
+stderr and exit status 2 (``experiment.app.cli.UserError``).
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ import sys
 import webbrowser
 from pathlib import Path
 
-from experiment.cli import UserError
-from experiment.conditions import CONDITIONS
+from experiment.control.conditions import CONDITIONS
+from experiment.errors import UserError
 
 
 def _print(text: str) -> None:
@@ -55,7 +55,7 @@ def _end_progress(cb) -> None:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from experiment import replay
+    from experiment.replay import verify as replay
 
     src = Path(args.file)
     if args.verify and args.as_condition:
@@ -81,7 +81,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             _end_progress(cb)
         _print(result.report())
         return 0
-    from experiment import player
+    from experiment.replay import player
 
     log = replay.load_trial(src)
     if log.salvaged or not log.complete:
@@ -103,7 +103,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from experiment.inspect_log import format_inspection, inspect_json, inspect_trial
+    from experiment.replay.inspect import format_inspection, inspect_json, inspect_trial
 
     info = inspect_trial(args.file)
     _print(inspect_json(info) if args.json else format_inspection(info))

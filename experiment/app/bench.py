@@ -1,7 +1,7 @@
 """``navstudy bench``: the speed of the controller and of a simulated trial, as numbers and JSON.
 
 Measured at the protocol defaults (``protocols/power_grid.toml``) on one core:
-* ``step_us_*`` — one full control step (:func:`experiment.closed_loop.advance`): EKF predict + update,
+* ``step_us_*`` — one full control step (:func:`experiment.world.plant.advance`): EKF predict + update,
   the five tasks, the Gramian with its analytic gradient, the feedback; condition CG-H;
 * ``gradient_us_median`` — ∇ log‖G‖_μ, analytic; ``gradient_fd_us_median`` — the same by central
   differences (2 × 2N Gramian evaluations, the naive way); their ratio and relative difference;
@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from experiment.closed_loop import advance, initial_state
-from experiment.conditions import CONDITIONS
-from experiment.controller import Controller
+from experiment.control.conditions import CONDITIONS
+from experiment.control.controller import Controller
 from experiment.protocol import load_protocol
+from experiment.world.plant import advance, initial_state
 
 
 def _timed(fn, n: int) -> np.ndarray:

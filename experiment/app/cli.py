@@ -7,10 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from experiment import __version__
-
-
-class UserError(Exception):
-    """An error a person can act on: printed as one message, exit status 2, no traceback."""
+from experiment.errors import UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,7 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     # Each package registers its own commands; importing here keeps packages independent of each other.
-    from experiment import commands as experiment_commands
+    from experiment.app import commands as experiment_commands
 
     experiment_commands.register(sub)
     try:

@@ -1,6 +1,6 @@
 """The navstudy trial-log contract: topics, schemas, metadata keys and payload builders (pure data).
 
-Every trial writes one MCAP file (see ``experiment.recording``). Its messages are JSON
+Every trial writes one MCAP file (see ``experiment.log.recording``). Its messages are JSON
 (``message_encoding = "json"``) and every channel has a JSON schema (``schema_encoding =
 "jsonschema"``). Where a Foxglove well-known type fits, the channel uses it under its exact name with
 its exact published JSON schema (the verbatim files in ``experiment/schemas/``), so the Foxglove app
@@ -89,7 +89,7 @@ METADATA_KEYS: dict[str, str] = {
     "time_limit_s": "time limit of the trial in seconds (decimal, repr of a float)",
     "counterfactual_of": "'' for a real trial; for a re-run of logged operator input under another "
     "condition, the SHA-256 (hex) of the source MCAP file",
-    "format_version": "version of this log contract (experiment.log_format.FORMAT_VERSION)",
+    "format_version": "version of this log contract (experiment.log.format.FORMAT_VERSION)",
 }
 """Every key of the ``navstudy.trial`` metadata record, with its meaning. All values are strings."""
 
@@ -165,7 +165,7 @@ _FOXGLOVE_FILES = {
 
 
 def _load_foxglove(name: str) -> bytes:
-    return resources.files("experiment.schemas").joinpath(_FOXGLOVE_FILES[name]).read_bytes()
+    return resources.files("experiment.log.schemas").joinpath(_FOXGLOVE_FILES[name]).read_bytes()
 
 
 FOXGLOVE_SCHEMA_TEXT: dict[str, bytes] = {name: _load_foxglove(name) for name in _FOXGLOVE_FILES}

@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from experiment import log_format as lf
-from experiment.cli import UserError
-from experiment.recording import TrialLog
-from experiment.replay import METRIC_ROWS, format_metric, load_trial, logged_protocol, status_line, trial_metrics
+from experiment.errors import UserError
+from experiment.log import format as lf
+from experiment.log.recording import TrialLog
+from experiment.replay.verify import METRIC_ROWS, format_metric, load_trial, logged_protocol, status_line, trial_metrics
 
 __all__ = ["GIF_MAX_FRAMES", "player_data", "player_html", "write_gif", "write_html"]
 

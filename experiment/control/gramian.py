@@ -37,7 +37,7 @@ from numba import njit
 
 @njit(cache=True)
 def _weight_and_derivative(dist: float, d1: float, d2: float) -> tuple[float, float]:
-    """w(δ) and dw/dδ of :func:`experiment.sensing.distance_weight` (quintic smootherstep)."""
+    """w(δ) and dw/dδ of :func:`experiment.control.sensor_model.distance_weight` (quintic smootherstep)."""
     if dist <= d1:
         return 1.0, 0.0
     if dist >= d2:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from experiment.robot import predict_kernel, wrap_angle
+from experiment.control.unicycle import predict_kernel, wrap_angle
 
 
 @dataclass(frozen=True)

@@ -22,9 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from experiment.devices import DRIVERS, SimulatedDevice, unknown_device_message
+from experiment.log.recording import salvage
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import Protocol, load_protocol, parse_protocol, protocols_dir
-from experiment.recording import salvage
 from experiment.trial import TrialInfo, run_trial
 
 

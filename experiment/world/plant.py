@@ -16,12 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from experiment.conditions import Condition
-from experiment.controller import Controller, ControllerConfig, ControllerState, ControlOutput
-from experiment.ekf import EKFState, information, lambda_min_information, predict, update
-from experiment.robot import unicycle_step
-from experiment.sensing import sense
-from experiment.spline import circle_through_pose
+from experiment.control.conditions import Condition
+from experiment.control.controller import Controller, ControllerConfig, ControllerState, ControlOutput
+from experiment.control.ekf import EKFState, information, lambda_min_information, predict, update
+from experiment.control.spline import circle_through_pose
+from experiment.control.unicycle import unicycle_step
+from experiment.world.sensor import sense
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 Who and what (pseudonym, scenario, condition, seed, attempt, operator, software version, wall-clock
 start), how long it ran, whether the file is complete or salvaged (and the salvage notes), its channels
 with their schemas and message counts, and the trial's metrics: the logged ``/trial/outcome`` when
-present, else what :func:`experiment.replay.trial_metrics` can recompute from the messages.
+present, else what :func:`experiment.replay.verify.trial_metrics` can recompute from the messages.
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from experiment import log_format as lf
-from experiment.recording import TrialLog
-from experiment.replay import METRIC_ROWS, format_metric, load_trial, status_line, trial_metrics
+from experiment.log import format as lf
+from experiment.log.recording import TrialLog
+from experiment.replay.verify import METRIC_ROWS, format_metric, load_trial, status_line, trial_metrics
 
 __all__ = ["format_inspection", "inspect_trial"]
 

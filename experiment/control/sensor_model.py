@@ -1,4 +1,4 @@
-"""The range sensor of Section V: squared distances to four markers (eq. 7), distance weights W(d).
+"""The model of the range sensor of Section V: squared distances to four markers (eq. 7), distance weights W(d).
 
 z_i = ‖p − F_i‖² + ν_i, with markers F_i = (0, d), (d, 0), (0, −d), (−d, 0). The measurement covariance
 is weighted as R_W⁻¹ = Wᵀ R⁻¹ W, W = diag(w_i) (Section V). The weight used here is
@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 
 @dataclass(frozen=True)
@@ -62,39 +61,3 @@ def distance_weight_derivative(dist: np.ndarray, d1: float, d2: float) -> np.nda
     """dw/dδ, elementwise (zero outside (D1, D2))."""
     tau = np.clip((np.asarray(dist) - d1) / (d2 - d1), 0.0, 1.0)
     return -30.0 * tau**2 * (1.0 - tau) ** 2 / (d2 - d1)
-
-
-@njit(cache=True)
-def _sense(p_true, markers, r_diag, d1, d2, noise):
-    m = markers.shape[0]
-    z = np.full(m, np.nan)
-    w = np.zeros(m)
-    for i in range(m):
-        dx, dy = p_true[0] - markers[i, 0], p_true[1] - markers[i, 1]
-        d2_sq = dx * dx + dy * dy
-        dist = np.sqrt(d2_sq)
-        tau = min(max((dist - d1) / (d2 - d1), 0.0), 1.0)
-        w[i] = 1.0 - tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-        if w[i] > 0.0:
-            z[i] = d2_sq + noise[i] * np.sqrt(r_diag[i]) / w[i]
-    return z, w
-
-
-def sense(
-    p_true: np.ndarray,
-    markers: np.ndarray,
-    r_diag: np.ndarray,
-    d1: float,
-    d2: float,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray]:
-    """One reading of the sensor at the true position: (z, w).
-
-    The noise of marker i has variance R_ii / w_i² (it grows with the distance, Section V); beyond D2
-    (w = 0) no reading exists and z_i is NaN. The sensor reports its weights with the reading (a real
-    range sensor reports its signal quality), so the filter weights each reading consistently. One
-    standard normal is drawn per marker every reading, used or not, so the random stream does not depend
-    on where the robot is.
-    """
-    noise = rng.standard_normal(markers.shape[0])
-    return _sense(np.asarray(p_true, dtype=float)[:2].copy(), markers, r_diag, float(d1), float(d2), noise)

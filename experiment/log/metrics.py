@@ -4,7 +4,7 @@
 :class:`Topic` per topic, times in ns and decoded payloads) and recomputes each metric from the
 per-step messages and the task events; the ``/trial/outcome`` message, when there is one, is only
 cross-checked, and every disagreement becomes a note. :func:`log_data` turns a
-:class:`experiment.recording.TrialLog` (any log the project reads, salvaged ones too) into that form;
+:class:`experiment.log.recording.TrialLog` (any log the project reads, salvaged ones too) into that form;
 :mod:`analysis.logread` builds it faster for finished files.
 
 Metric definitions (one control step = the median spacing of the per-step messages):
@@ -48,10 +48,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from experiment import log_format as lf
+from experiment.log import format as lf
 
 if TYPE_CHECKING:
-    from experiment.recording import TrialLog
+    from experiment.log.recording import TrialLog
 
 
 @dataclass
@@ -68,7 +68,7 @@ class Topic:
 @dataclass
 class LogData:
     """The topics of one trial log as columns. ``reader``: which reader built it (``"fast"``: the
-    analysis's, ``"read_trial"``: :func:`experiment.recording.read_trial`)."""
+    analysis's, ``"read_trial"``: :func:`experiment.log.recording.read_trial`)."""
 
     path: Path
     metadata: dict[str, str]
@@ -94,7 +94,7 @@ METRIC_TOPICS: tuple[str, ...] = (
 
 
 def log_data(log: TrialLog, topics: Iterable[str] | None = None) -> LogData:
-    """The messages of a :class:`~experiment.recording.TrialLog` (all topics, or ``topics``) as columns."""
+    """The messages of a :class:`~experiment.log.recording.TrialLog` (all topics, or ``topics``) as columns."""
     wanted = None if topics is None else frozenset(topics)
     out: dict[str, Topic] = {}
     for name, msgs in log.messages.items():

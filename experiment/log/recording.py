@@ -53,7 +53,7 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from experiment import __version__
-from experiment import log_format as lf
+from experiment.log import format as lf
 
 __all__ = [
     "CorruptLogError",

@@ -2,7 +2,7 @@
 feedback (eq. 5).
 
 The control points move as ẋ_c = u_c (Section IV). u_c is built task by task, highest first
-(:mod:`experiment.tasks` gives the tasks, :mod:`experiment.priority` the recursion and its
+(:mod:`experiment.control.tasks` gives the tasks, :mod:`experiment.control.priority` the recursion and its
 pseudo-inverse rule), asking ᶦȯ = −k_i ᶦo of each; then the CG task acts in the null space of the four
 (eq. 11): ⁵u = ⁴u + k₅ N₄ ∇ log‖G‖_μ. The gradient of log‖G‖_μ (= ∇‖G‖_μ / ‖G‖_μ, the direction of
 eq. 11's) keeps the step's scale independent of how much information has been gathered so far; its
@@ -29,17 +29,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numba import njit
 
-from experiment.conditions import Condition
-from experiment.gramian import (
+from experiment.control.conditions import Condition
+from experiment.control.gramian import (
     _gramian,
     _gramian_vjp,
     _log_norm_and_gbar,
     log_schatten_gramian_and_gradient,
 )
-from experiment.priority import _prioritized, prioritized_solution
-from experiment.sensing import SensorModel
-from experiment.spline import SampledBasis, basis_rows
-from experiment.tasks import (
+from experiment.control.priority import _prioritized, prioritized_solution
+from experiment.control.sensor_model import SensorModel
+from experiment.control.spline import SampledBasis, basis_rows
+from experiment.control.tasks import (
     TaskTerms,
     centroid,
     flatness_regularity,

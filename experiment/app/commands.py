@@ -1,5 +1,5 @@
 """Sub-commands owned by the ``experiment`` package: trial, session, demo, bench, export (and replay,
-inspect from :mod:`experiment.replay_cli`)."""
+inspect from :mod:`experiment.app.replay_commands`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
-from experiment.cli import UserError
+from experiment.errors import UserError
 
 
 def _fmt_outcome(o: dict) -> list[str]:
@@ -30,7 +30,7 @@ def _fmt_outcome(o: dict) -> list[str]:
 
 
 def cmd_trial(args: argparse.Namespace) -> int:
-    from experiment.conditions import CONDITIONS
+    from experiment.control.conditions import CONDITIONS
     from experiment.devices import DRIVERS, SimulatedDevice, unknown_device_message
     from experiment.operators.population import sample_operator_params
     from experiment.protocol import ProtocolError, load_protocol
@@ -86,7 +86,7 @@ def _at_least(minimum: int):
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from experiment.bench import format_benchmark, run_benchmark
+    from experiment.app.bench import format_benchmark, run_benchmark
 
     print("navstudy bench: measuring (about 20 s) …", file=sys.stderr)
     result = run_benchmark(steps=args.steps)
@@ -98,7 +98,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from experiment.simulated_study import StudyRunError, run_demo
+    from experiment.app.demo import StudyRunError, run_demo
 
     out = Path(args.out) if args.out else Path(f"navstudy-demo-{datetime.now():%Y%m%d-%H%M%S}")
     n = args.participants if args.participants is not None else (4 if args.quick else 10)
@@ -121,7 +121,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_session(args: argparse.Namespace) -> int:
-    from experiment.simulated_study import StudyRunError, make_trial_runner, salvage_hook
+    from experiment.app.demo import StudyRunError, make_trial_runner, salvage_hook
     from participants.cli import session_command
 
     def factory(study, a):
@@ -197,7 +197,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_bench)
 
     try:
-        from experiment import replay_cli
+        from experiment.app import replay_commands as replay_cli
     except ImportError:  # pragma: no cover - replay under construction
         replay_cli = None
     if replay_cli is not None and hasattr(replay_cli, "register"):

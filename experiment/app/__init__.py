@@ -1,0 +1,1 @@
+"""The `navstudy` command, the demo and the benchmark: the only layer that wires the packages together."""

@@ -1,0 +1,1 @@
+"""Replay of logged trials: verify, counterfactual, inspect, the offline player."""
