@@ -1,5 +1,5 @@
 """The analysis commands: ``navstudy anova`` (the repeated-measures tests of one column of a tidy CSV
-file) and ``navstudy report`` (the study report of a data folder, :mod:`analysis.report`)."""
+file) and ``navstudy report`` (the study report of a data folder, :mod:`analysis.report.build`)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from pathlib import Path
 
 from analysis.errors import AnalysisError
 
-# The choices of --transform and --correction (the same as analysis.transforms.TRANSFORMS and
-# analysis.rm_anova.CORRECTIONS; a test keeps them equal). Spelled out here so that registering the
+# The choices of --transform and --correction (the same as analysis.stats.transforms.TRANSFORMS and
+# analysis.stats.rm_anova.CORRECTIONS; a test keeps them equal). Spelled out here so that registering the
 # command does not import pandas, scipy and pingouin: every ``navstudy`` command builds this parser.
 TRANSFORM_CHOICES = ("none", "arcsine", "sqrt")
 CORRECTION_CHOICES = ("auto", "none", "gg", "hf")
@@ -77,9 +77,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_anova(args: argparse.Namespace) -> int:
     """Run ``navstudy anova``; user mistakes are printed to stderr with exit status 2."""
-    from analysis.render import render
-    from analysis.rm_report import rm_report
-    from analysis.tables import read_long_csv
+    from analysis.stats.render import render
+    from analysis.stats.summary import rm_report
+    from analysis.stats.tables import read_long_csv
 
     try:
         levels = _parse_levels(args.levels)
@@ -106,7 +106,7 @@ def run_anova(args: argparse.Namespace) -> int:
 
 def run_report(args: argparse.Namespace) -> int:
     """Run ``navstudy report``; a folder that is not a data folder or has no trials: stderr, exit 2."""
-    from analysis.report import build_report
+    from analysis.report.build import build_report
 
     try:
         result = build_report(args.data, args.out)

@@ -135,7 +135,7 @@ def cmd_session(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     from analysis.errors import AnalysisError
-    from analysis.trial_table import read_trials
+    from analysis.report.trial_table import read_trials
     from participants.export import export_tables
 
     try:

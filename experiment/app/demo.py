@@ -196,7 +196,7 @@ def run_demo(out: Path, n_participants: int = 10, quick: bool = False, workers: 
         simulate_questionnaire(out, p, study, rng=study.seed + i)
     report = None
     try:
-        from analysis.report import build_report
+        from analysis.report.build import build_report
     except ImportError:  # the report module is optional until it exists
         build_report = None
     if build_report is not None:

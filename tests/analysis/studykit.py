@@ -6,7 +6,7 @@ the estimate is the true position plus an offset of known length (condition- and
 λ_min(P⁻¹) per step is known (P = R diag(1/λ, 2/λ, 4/λ) Rᵀ); u_h has a known constant norm. Switch
 events (#1) and tile visits (#2, from the geometry of both trajectories on the protocol's 10 × 10 grid)
 are derived from the positions. ``expected`` holds the metrics computed here, loop by loop, independently
-of analysis.trial_table.
+of analysis.report.trial_table.
 """
 
 from __future__ import annotations

@@ -6,9 +6,9 @@ import math
 
 import pandas as pd
 
-from analysis.apa import apa_anova, apa_friedman, apa_mauchly, apa_ttest, apa_wilcoxon, fmt_df, fmt_p, fmt_unit
-from analysis.nonparametric import FriedmanResult
-from analysis.rm_anova import AnovaResult, Correction, Sphericity, rm_anova
+from analysis.stats.apa import apa_anova, apa_friedman, apa_mauchly, apa_ttest, apa_wilcoxon, fmt_df, fmt_p, fmt_unit
+from analysis.stats.nonparametric import FriedmanResult
+from analysis.stats.rm_anova import AnovaResult, Correction, Sphericity, rm_anova
 
 
 def result(F, p, df1, df2, np2, chosen="none", gg=None):

@@ -15,10 +15,10 @@ import pingouin as pg
 import pytest
 from scipy import stats
 
-from analysis.descriptives import descriptives, normality, zero_variance_notes
-from analysis.nonparametric import friedman, wilcoxon_pairs
-from analysis.posthoc import bonferroni, posthoc_notes, posthoc_ttests
-from analysis.tables import prepare
+from analysis.stats.descriptives import descriptives, normality, zero_variance_notes
+from analysis.stats.nonparametric import friedman, wilcoxon_pairs
+from analysis.stats.posthoc import bonferroni, posthoc_notes, posthoc_ttests
+from analysis.stats.tables import prepare
 
 BUSHTUCKER = {
     "stick": [8, 9, 6, 5, 8, 7, 10, 12],

@@ -11,7 +11,7 @@ from statsmodels.stats.anova import AnovaRM
 
 from analysis import cli
 from analysis.errors import AnalysisError
-from analysis.rm_report import report_dict, rm_report
+from analysis.stats.summary import report_dict, rm_report
 from experiment.app.cli import main as run  # the command as a user runs it
 
 REQUIRED = {
@@ -245,8 +245,8 @@ def test_command_user_errors_exit_2_with_one_line(tmp_path, capsys, edit, extra,
 
 
 def test_command_choices_match_the_library():
-    from analysis.rm_anova import CORRECTIONS
-    from analysis.transforms import TRANSFORMS
+    from analysis.stats.rm_anova import CORRECTIONS
+    from analysis.stats.transforms import TRANSFORMS
 
     assert tuple(TRANSFORMS) == cli.TRANSFORM_CHOICES
     assert cli.CORRECTION_CHOICES == CORRECTIONS

@@ -23,8 +23,8 @@ from scipy import stats
 from statsmodels.stats.anova import AnovaRM
 
 from analysis.errors import AnalysisError
-from analysis.rm_anova import choose_correction, hf_epsilon, rm_anova, sphericity
-from analysis.tables import PAPER_LEVELS
+from analysis.stats.rm_anova import choose_correction, hf_epsilon, rm_anova, sphericity
+from analysis.stats.tables import PAPER_LEVELS
 
 BUSHTUCKER = {
     "stick": [8, 9, 6, 5, 8, 7, 10, 12],
@@ -143,7 +143,7 @@ def test_f_matches_statsmodels_anovarm(seed):
 def test_paper_levels_get_the_paper_order_not_alphabetical():
     df = simulated_study(4)
     assert sorted(df["condition"].unique()) != list(PAPER_LEVELS)  # alphabetical would differ
-    from analysis.tables import prepare
+    from analysis.stats.tables import prepare
 
     design = prepare(df, dv="time_norm", within="condition", subject="participant")
     assert design.levels == ["N", "CG-N", "CG-V", "CG-H"]

@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 
 from analysis.errors import AnalysisError
-from analysis.tables import order_levels, prepare, read_long_csv, validate_long
-from analysis.transforms import apply_transform, check_transform, transform_values
+from analysis.stats.tables import order_levels, prepare, read_long_csv, validate_long
+from analysis.stats.transforms import apply_transform, check_transform, transform_values
 
 
 def write(tmp_path, text: str, name: str = "data.csv"):

@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 import studykit
 
-from analysis.report import SIMULATED_NOTICE, build_report
-from analysis.rm_report import report_dict
-from analysis.trial_table import NO_TRIALS
+from analysis.report.build import SIMULATED_NOTICE, build_report
+from analysis.report.trial_table import NO_TRIALS
+from analysis.stats.summary import report_dict
 from experiment.app.cli import main as run_cli  # the command as a user runs it
 from participants.registry import QuestionnaireAnswers, Registry
 

@@ -13,7 +13,7 @@ import studykit
 
 from analysis.errors import AnalysisError
 from analysis.logread import read_log
-from analysis.trial_table import (
+from analysis.report.trial_table import (
     NO_DATA_FOLDER,
     NO_TRIALS,
     NOT_A_FOLDER,

@@ -24,8 +24,8 @@ import pandas as pd
 import pingouin as pg
 from scipy import stats
 
-from analysis.posthoc import bonferroni, pairs
-from analysis.tables import Design, prepare, to_long
+from analysis.stats.posthoc import bonferroni, pairs
+from analysis.stats.tables import Design, prepare, to_long
 
 
 @dataclass(frozen=True)

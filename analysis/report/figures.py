@@ -28,8 +28,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from scipy import stats
 
-from analysis import apa
-from analysis.trial_table import TrialSeries, condition_order, infer_tile_grid
+from analysis.report.trial_table import TrialSeries, condition_order, infer_tile_grid
+from analysis.stats import apa
 
 CONDITION_COLORS: dict[str, str] = {"N": "#7a7a7a", "CG-N": "#0072B2", "CG-V": "#E69F00", "CG-H": "#009E73"}
 _EXTRA_COLORS = ("#CC79A7", "#56B4E9", "#D55E00", "#F0E442", "#000000")
@@ -118,7 +118,7 @@ def metric_figure(
 ) -> Figure:
     """Mean ± 95 % CI per condition of ``dv`` (tidy ``data``), complete participants only.
 
-    With ``report`` (a :func:`analysis.rm_report.report_dict` of the same data) its descriptives are
+    With ``report`` (a :func:`analysis.stats.summary.report_dict` of the same data) its descriptives are
     drawn and its post hoc pairs with Bonferroni p < ``alpha`` get a bracket and the p value; without
     (e.g. the ANOVA was undefined) the means and intervals are computed here.
     """

@@ -1,13 +1,13 @@
-"""Plain-text rendering of an :class:`analysis.rm_report.RMReport`: aligned tables for a terminal."""
+"""Plain-text rendering of an :class:`analysis.stats.summary.RMReport`: aligned tables for a terminal."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 
-from analysis import apa
-from analysis.rm_anova import CORRECTION_NAMES
-from analysis.rm_report import RMReport
+from analysis.stats import apa
+from analysis.stats.rm_anova import CORRECTION_NAMES
+from analysis.stats.summary import RMReport
 
 DASH = "—"
 

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.errors import AnalysisError
-from analysis.tables import row_name
+from analysis.stats.tables import row_name
 
 #: The accepted transform names and what the report says about the analysed data.
 TRANSFORMS: dict[str, str] = {
@@ -47,7 +47,7 @@ def apply_transform(data: pd.DataFrame, dv: str, kind: str) -> pd.DataFrame:
     """A copy of the tidy table ``data`` with column ``dv`` transformed by ``kind``.
 
     Raises :class:`AnalysisError` naming the first offending row (CSV line for data read by
-    :func:`analysis.tables.read_long_csv`) and how many others there are, for a value outside [0, 1]
+    :func:`analysis.stats.tables.read_long_csv`) and how many others there are, for a value outside [0, 1]
     (arcsine) or a negative value (sqrt).
     """
     check_transform(kind)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis.trial_table import condition_order, scenario_order
+from analysis.report.trial_table import condition_order, scenario_order
 
 RATING_COLUMNS = ["participant", "scenario", "condition", "rating", "simulated"]
 

@@ -30,7 +30,7 @@ import pingouin as pg
 from scipy import stats
 
 from analysis.errors import AnalysisError
-from analysis.tables import Design, prepare, to_long
+from analysis.stats.tables import Design, prepare, to_long
 
 #: Accepted values of ``correction``.
 CORRECTIONS = ("auto", "none", "gg", "hf")
@@ -289,8 +289,8 @@ __all__ = [
 
 
 def report_dict(data: pd.DataFrame, **kwargs) -> dict:
-    """All the tests of one dependent variable as a JSON-ready dict: :func:`analysis.rm_report.report_dict`
+    """All the tests of one dependent variable as a JSON-ready dict: :func:`analysis.stats.summary.report_dict`
     (re-exported here; the same keyword arguments)."""
-    from analysis.rm_report import report_dict as _report_dict
+    from analysis.stats.summary import report_dict as _report_dict
 
     return _report_dict(data, **kwargs)

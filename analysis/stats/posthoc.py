@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis.tables import Design, prepare
+from analysis.stats.tables import Design, prepare
 
 EFFECT_SIZE_KIND = "cohen_dz"
 EFFECT_SIZE_DEFINITION = "Cohen's d_z: mean of the paired differences (a − b) divided by their SD (ddof = 1)"

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 
-from analysis.nonparametric import FriedmanResult
-from analysis.rm_anova import AnovaResult
+from analysis.stats.nonparametric import FriedmanResult
+from analysis.stats.rm_anova import AnovaResult
 
 MISSING = "n/a"
 

@@ -30,7 +30,7 @@ import pandas as pd
 
 from analysis.errors import AnalysisError
 from analysis.logread import read_log
-from analysis.tables import PAPER_LEVELS
+from analysis.stats.tables import PAPER_LEVELS
 from experiment.log import format as lf
 from experiment.log.metrics import (
     METRICS,

@@ -34,14 +34,14 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
-from analysis import apa
-from analysis.descriptives import descriptives_of, normality_of, zero_variance_notes
 from analysis.errors import AnalysisError
-from analysis.nonparametric import FriedmanResult, friedman_of, nonparametric_notes, wilcoxon_pairs_of
-from analysis.posthoc import EFFECT_SIZE_DEFINITION, EFFECT_SIZE_KIND, posthoc_notes, posthoc_ttests_of
-from analysis.rm_anova import CORRECTIONS, AnovaResult, rm_anova_of
-from analysis.tables import prepare, validate_long
-from analysis.transforms import TRANSFORMS, apply_transform, check_transform
+from analysis.stats import apa
+from analysis.stats.descriptives import descriptives_of, normality_of, zero_variance_notes
+from analysis.stats.nonparametric import FriedmanResult, friedman_of, nonparametric_notes, wilcoxon_pairs_of
+from analysis.stats.posthoc import EFFECT_SIZE_DEFINITION, EFFECT_SIZE_KIND, posthoc_notes, posthoc_ttests_of
+from analysis.stats.rm_anova import CORRECTIONS, AnovaResult, rm_anova_of
+from analysis.stats.tables import prepare, validate_long
+from analysis.stats.transforms import TRANSFORMS, apply_transform, check_transform
 
 DEFINITIONS = {
     "np2": "partial eta squared: SS_effect / (SS_effect + SS_error)",
@@ -193,9 +193,9 @@ def rm_report(
 ) -> RMReport:
     """Run every test of one dependent variable (see the module docstring) and return an :class:`RMReport`.
 
-    ``transform``: ``"none"``, ``"arcsine"`` or ``"sqrt"`` (:mod:`analysis.transforms`), applied to
+    ``transform``: ``"none"``, ``"arcsine"`` or ``"sqrt"`` (:mod:`analysis.stats.transforms`), applied to
     every row before the tests. ``correction``: ``"auto"``, ``"none"``, ``"gg"`` or ``"hf"``
-    (:func:`analysis.rm_anova.choose_correction`). ``levels``: the level order (default: N, CG-N,
+    (:func:`analysis.stats.rm_anova.choose_correction`). ``levels``: the level order (default: N, CG-N,
     CG-V, CG-H when those are the levels, else order of first appearance).
     Raises :class:`AnalysisError` for bad input or when the ANOVA is undefined.
     """

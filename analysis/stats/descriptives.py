@@ -1,6 +1,6 @@
 """Per-level descriptive statistics and Shapiro–Wilk tests of a one-way repeated-measures design.
 
-Both take a tidy table (or an already prepared :class:`analysis.tables.Design`) and use the complete
+Both take a tidy table (or an already prepared :class:`analysis.stats.tables.Design`) and use the complete
 subjects only, the same subjects the tests use.
 """
 
@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis.tables import Design, prepare
+from analysis.stats.tables import Design, prepare
 
 
 def descriptives(

@@ -1,8 +1,8 @@
 """The study report of a data folder: ``navstudy report DATA [--out DIR]`` and :func:`build_report`.
 
-From the trial logs (:mod:`analysis.trial_table`) and the questionnaires in the registry
-(:mod:`analysis.questionnaires`), per scenario, the measures of the paper's Section V, each with every
-test of :func:`analysis.rm_report.report_dict` (condition = within factor, participant = subject):
+From the trial logs (:mod:`analysis.report.trial_table`) and the questionnaires in the registry
+(:mod:`analysis.report.questionnaires`), per scenario, the measures of the paper's Section V, each with every
+test of :func:`analysis.stats.summary.report_dict` (condition = within factor, participant = subject):
 
 =============================  ==========  ==========================================================
 metric                         transform   what
@@ -45,13 +45,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis import apa, figures
 from analysis.errors import AnalysisError
-from analysis.questionnaires import Questionnaires, read_questionnaires
-from analysis.render import num, pval
-from analysis.rm_anova import CORRECTION_NAMES
-from analysis.rm_report import report_dict
-from analysis.trial_table import (
+from analysis.report import figures
+from analysis.report.questionnaires import Questionnaires, read_questionnaires
+from analysis.report.trial_table import (
     TrialTable,
     condition_order,
     read_trials,
@@ -59,6 +56,10 @@ from analysis.trial_table import (
     scenario_order,
     trial_series,
 )
+from analysis.stats import apa
+from analysis.stats.render import num, pval
+from analysis.stats.rm_anova import CORRECTION_NAMES
+from analysis.stats.summary import report_dict
 from experiment.log.metrics import scenario_kind
 
 SIMULATED_NOTICE = "SIMULATED PARTICIPANTS — pilot data, not a study result"
