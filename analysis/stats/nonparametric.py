@@ -24,7 +24,7 @@ import pandas as pd
 import pingouin as pg
 from scipy import stats
 
-from analysis.stats.posthoc import bonferroni, pairs
+from analysis.stats.multiple import bonferroni, pairs
 from analysis.stats.tables import Design, prepare, to_long
 
 

@@ -8,31 +8,19 @@ the standardised mean of the paired differences (= t / √n; Lakens 2013, eq. 7)
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 
-import numpy as np
 import pandas as pd
 from scipy import stats
 
+from analysis.stats.multiple import bonferroni, pairs
 from analysis.stats.tables import Design, prepare
 
 EFFECT_SIZE_KIND = "cohen_dz"
 EFFECT_SIZE_DEFINITION = "Cohen's d_z: mean of the paired differences (a − b) divided by their SD (ddof = 1)"
 
 COLUMNS = ["a", "b", "n", "mean_diff", "t", "df", "p_unc", "p_bonf", "effect_size", "effect_size_kind"]
-
-
-def bonferroni(p: Sequence[float]) -> np.ndarray:
-    """Bonferroni-adjusted p-values: min(1, m · p) with m = the number of p-values (NaN stays NaN)."""
-    arr = np.asarray(p, dtype=float)
-    return np.minimum(arr * arr.size, 1.0)
-
-
-def pairs(levels: Sequence[str]) -> list[tuple[str, str]]:
-    """All pairs (a, b) of levels, a before b in the given order."""
-    return list(itertools.combinations(levels, 2))
 
 
 def posthoc_ttests(

@@ -279,7 +279,6 @@ __all__ = [
     "Correction",
     "Sphericity",
     "choose_correction",
-    "report_dict",
     "hf_epsilon",
     "rm_anova",
     "rm_anova_of",
@@ -287,10 +286,3 @@ __all__ = [
     "sphericity_of",
 ]
 
-
-def report_dict(data: pd.DataFrame, **kwargs) -> dict:
-    """All the tests of one dependent variable as a JSON-ready dict: :func:`analysis.stats.summary.report_dict`
-    (re-exported here; the same keyword arguments)."""
-    from analysis.stats.summary import report_dict as _report_dict
-
-    return _report_dict(data, **kwargs)

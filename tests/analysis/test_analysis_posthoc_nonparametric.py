@@ -16,8 +16,9 @@ import pytest
 from scipy import stats
 
 from analysis.stats.descriptives import descriptives, normality, zero_variance_notes
+from analysis.stats.multiple import bonferroni
 from analysis.stats.nonparametric import friedman, wilcoxon_pairs
-from analysis.stats.posthoc import bonferroni, posthoc_notes, posthoc_ttests
+from analysis.stats.posthoc import posthoc_notes, posthoc_ttests
 from analysis.stats.tables import prepare
 
 BUSHTUCKER = {
