@@ -13,6 +13,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from experiment import build_id
 from experiment.app import cli
 from experiment.app import replay_commands as replay_cli
 from experiment.devices import SimulatedDevice
@@ -159,6 +160,30 @@ def test_a_salvaged_file_verifies_as_far_as_it_goes(trials, tmp_path, capsys):
     assert any("salvaged" in n for n in res.notes)
     code, out, _ = run_cli(["replay", str(cut), "--verify"], capsys)
     assert code == 0 and "identical" in out and "salvaged prefix" in out
+
+
+def test_a_log_of_another_build_names_it_and_does_not_call_a_difference_damage(trials, tmp_path, capsys):
+    old = "0.0.9+000000000000"
+    same = copy_with(trials["power_grid-N"], tmp_path / "old.mcap", metadata={"software_version": old})
+    res = verify(same)
+    assert res.identical
+    assert any(old in n and build_id() in n for n in res.notes), res.notes
+
+    def change(topic, i, p):
+        if topic == lf.TOPIC_ESTIMATE_POSE and i == 10:
+            p["pose"]["position"]["y"] += 1e-9
+        return p
+
+    changed = copy_with(trials["power_grid-N"], tmp_path / "old2.mcap", change=change,
+                        metadata={"software_version": old})
+    code, out, _ = run_cli(["replay", str(changed), "--verify"], capsys)
+    assert code == 1 and "DIFFERENT" in out
+    note = next(line for line in out.splitlines() if "note:" in line and old in line)
+    assert "made by navstudy " + old in note and "change of the software" in note and "rather than from damage" in note
+    # made by this very build: the difference is in the file
+    here = copy_with(trials["power_grid-N"], tmp_path / "here.mcap", change=change,
+                     metadata={"software_version": build_id()})
+    assert any("this very build" in n for n in verify(here).notes)
 
 
 # -- counterfactual -------------------------------------------------------------------------------
@@ -309,6 +334,38 @@ def test_salvaged_file_plays_with_a_notice(trials, tmp_path, capsys):
     data = _embedded((tmp_path / "p.html").read_text(encoding="utf-8"))
     assert "salvaged" in data["meta"]["notice"]
     assert 0 < data["meta"]["steps"] < int(LIMIT / 0.05)
+
+
+def test_the_title_is_escaped_and_nothing_inlined_can_close_its_element(trials):
+    from experiment.replay.player import player_html
+
+    d = player_data(trials["power_grid-N"], max_frames=20)
+    d["meta"]["pseudonym"] = "<b>P&Q</b>"
+    d["log"].append([1.0, 2, "</script><!-- x", 0])
+    html = player_html(d)
+    assert "<title>navstudy replay — &lt;b&gt;P&amp;Q&lt;/b&gt; · power_grid" in html
+    assert html.count("</script>") == 2 and "<!--" not in html  # the data's own text is JSON-escaped
+    assert _embedded(html)["log"][-1][2] == "</script><!-- x" and _embedded(html)["meta"]["pseudonym"] == "<b>P&Q</b>"
+
+
+def test_progress_of_a_resimulation_only_on_a_terminal(monkeypatch):
+    import io
+
+    with replay_cli._progress("re-simulating x") as cb:
+        assert cb is None  # pytest's stderr is not a terminal: nothing is drawn
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    monkeypatch.setattr("sys.stderr", term)
+    with replay_cli._progress("re-simulating x") as cb:
+        for t in (0.0, 10.0, 20.0):
+            cb(t, 40.0)
+    text = term.getvalue()
+    assert text.startswith("\rre-simulating x:   0.0 / 40 s simulated |")  # drawn at once (then at most 10 Hz)
+    assert text.split("\r")[-2].strip() == "" and text.endswith("\r")  # and cleared at the end
 
 
 def _chromium():

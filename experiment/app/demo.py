@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from experiment.devices import DRIVERS, SimulatedDevice, unknown_device_message
 from experiment.log.recording import salvage
 from experiment.operators.population import sample_operator_params
@@ -117,33 +119,14 @@ def _session_worker(data_dir: str, pseudonym: str, study_path: str, queue: Any) 
     return pseudonym, result.done
 
 
-class ProgressBar:
-    """A one-line progress bar on stderr (plain lines when stderr is not a terminal)."""
+def _trial_bar(total: int) -> tqdm:
+    """The demo's progress over its trials, on stderr (none when stderr is not a terminal)."""
+    return tqdm(total=total, desc="trials", unit="trial", file=sys.stderr, disable=None, dynamic_ncols=True)
 
-    def __init__(self, total: int, label: str, stream=None):
-        self.total, self.label = total, label
-        self.stream = sys.stderr if stream is None else stream
-        self.done = 0
-        self.t0 = time.perf_counter()
-        self.tty = self.stream.isatty()
-        self._last_line = -1.0
 
-    def advance(self, note: str = "") -> None:
-        self.done += 1
-        el = time.perf_counter() - self.t0
-        eta = el / self.done * (self.total - self.done)
-        width = 30
-        fill = int(width * self.done / self.total)
-        line = (f"{self.label} [{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} trials  "
-                f"{el:5.0f} s elapsed, ~{eta:4.0f} s to go  {note}")
-        if self.tty:
-            self.stream.write("\r" + line.ljust(110)[:110])
-            if self.done == self.total:
-                self.stream.write("\n")
-        elif self.done == self.total or el - self._last_line >= 5.0:
-            self.stream.write(line + "\n")
-            self._last_line = el
-        self.stream.flush()
+def _advance(bar: tqdm, who: str, scen: str, cond: str) -> None:
+    bar.set_postfix_str(f"{who} {scen} {cond}", refresh=False)
+    bar.update()
 
 
 def run_demo(out: Path, n_participants: int = 10, quick: bool = False, workers: int | None = None,
@@ -170,7 +153,7 @@ def run_demo(out: Path, n_participants: int = 10, quick: bool = False, workers: 
     print(f"navstudy demo: {len(people)} simulated participants × {total // max(len(people), 1)} trials "
           f"({'quick, shortened limits' if quick else 'the paper’s time limits'}) on {workers} cores → {out}",
           file=sys.stderr)
-    bar = ProgressBar(total, "trials")
+    bar = _trial_bar(total)
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")
@@ -182,7 +165,7 @@ def run_demo(out: Path, n_participants: int = 10, quick: bool = False, workers: 
             while pending:
                 while not queue.empty():
                     who, scen, cond = queue.get()
-                    bar.advance(f"{who} {scen} {cond}")
+                    _advance(bar, who, scen, cond)
                 done_now = [f for f in pending if f.done()]
                 for f in done_now:
                     pending.discard(f)
@@ -191,7 +174,8 @@ def run_demo(out: Path, n_participants: int = 10, quick: bool = False, workers: 
                     time.sleep(0.05)
             while not queue.empty():
                 who, scen, cond = queue.get()
-                bar.advance(f"{who} {scen} {cond}")
+                _advance(bar, who, scen, cond)
+    bar.close()
     for i, p in enumerate(people):
         simulate_questionnaire(out, p, study, rng=study.seed + i)
     report = None

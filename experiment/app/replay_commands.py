@@ -14,7 +14,7 @@
     who, what, how long, complete or salvaged, channels with message counts, metrics, salvage notes.
 
 A person's mistake (no such file, not MCAP, not a navstudy log, an output that exists) is one line on
-stderr and exit status 2 (``experiment.app.cli.UserError``).
+stderr and exit status 2 (``experiment.errors.UserError``).
 """
 
 from __future__ import annotations
@@ -23,7 +23,11 @@ import argparse
 import os
 import sys
 import webbrowser
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+
+from tqdm import tqdm
 
 from experiment.control.conditions import CONDITIONS
 from experiment.errors import UserError
@@ -38,20 +42,26 @@ def _print(text: str) -> None:
         os.dup2(devnull, sys.stdout.fileno())
 
 
-def _progress(label: str):
-    """A progress callback for long re-simulations (only on a terminal)."""
+@contextmanager
+def _progress(label: str) -> Iterator[Callable[[float, float], None] | None]:
+    """A progress callback ``(t, limit)`` for long re-simulations: a tqdm bar of simulated seconds on stderr
+    (made at the first call, when the limit is known; cleared at the end); None when stderr is not a terminal."""
     if not sys.stderr.isatty():
-        return None
+        yield None
+        return
+    bars: list[tqdm] = []
 
     def show(t: float, limit: float) -> None:
-        print(f"\r{label}: {t:6.1f} / {limit:g} s simulated", end="", file=sys.stderr, flush=True)
+        if not bars:
+            bars.append(tqdm(total=limit, desc=label, file=sys.stderr, leave=False, dynamic_ncols=True,
+                             bar_format="{desc}: {n:5.1f} / {total:g} s simulated |{bar:20}| {elapsed}<{remaining}"))
+        bars[0].update(t - bars[0].n)
 
-    return show
-
-
-def _end_progress(cb) -> None:
-    if cb is not None:
-        print("\r\033[K", end="", file=sys.stderr, flush=True)
+    try:
+        yield show
+    finally:
+        for bar in bars:
+            bar.close()
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -64,21 +74,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
         raise UserError("--out is the counterfactual trial file: it needs --as-condition C")
     if args.verify:
         log = replay.load_trial(src)
-        cb = _progress(f"re-simulating {src.name}")
-        try:
+        with _progress(f"re-simulating {src.name}") as cb:
             result = replay.verify(log, progress=cb)
-        finally:
-            _end_progress(cb)
         _print(result.report())
         return 0 if result.identical else 1
     if args.as_condition:
         if not args.out:
             raise UserError("--as-condition needs --out NEW.mcap (the counterfactual trial file to write)")
-        cb = _progress(f"counterfactual {args.as_condition}")
-        try:
+        with _progress(f"counterfactual {args.as_condition}") as cb:
             result = replay.counterfactual(src, args.as_condition, args.out, progress=cb)
-        finally:
-            _end_progress(cb)
         _print(result.report())
         return 0
     from experiment.replay import player

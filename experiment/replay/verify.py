@@ -8,8 +8,10 @@ the operator's command at every control step on ``/operator/command`` (u_h and t
   (:class:`experiment.devices.ReplayDevice`) into a temporary file and compares every logged message with
   the re-simulation, topic by topic and in order, payloads as decoded JSON with exact float equality
   (``-0.0`` and ``0.0`` differ; ``1`` and ``1.0`` differ). The trial metadata (wall clock) is not
-  compared. A salvaged (truncated) log is compared as far as it goes: the re-simulation is fed the
-  salvaged input stream and each topic's salvaged messages must be the start of the re-simulated ones.
+  compared. A log made by another build (its ``software_version`` is not :func:`experiment.build_id`) is
+  named in a note: a difference may then come from a change of the software, not from damage. A salvaged
+  (truncated) log is compared as far as it goes: the re-simulation is fed the salvaged input stream and
+  each topic's salvaged messages must be the start of the re-simulated ones.
 * :func:`counterfactual` feeds the logged input stream, open loop, to the controller under another
   condition (same protocol, same seed, so the same plant and sensor noise draws) and writes a new trial
   file marked as counterfactual (metadata ``counterfactual_of`` = SHA-256 of the source file, operator
@@ -25,7 +27,7 @@ the operator's command at every control step on ``/operator/command`` (u_h and t
 
 Errors a person can act on (no such file, not an MCAP file, an MCAP file without navstudy metadata, an
 unusable logged protocol, an output that exists) raise :class:`TrialFileError`, a
-:class:`experiment.app.cli.UserError`: ``navstudy`` prints it as one line and exits with status 2.
+:class:`experiment.errors.UserError`: ``navstudy`` prints it as one line and exits with status 2.
 """
 
 from __future__ import annotations
@@ -316,6 +318,35 @@ def _topic_order(topics: set[str]) -> list[str]:
     return known + sorted(topics - set(known))
 
 
+def _message_difference(topic: str, i: int, logged: tuple[int, dict], resim: tuple[int, dict]) -> Difference | None:
+    """How message #i of a topic differs between the log and the re-simulation (its time first), or None."""
+    (ta, pa), (tb, pb) = logged, resim
+    if ta != tb:
+        return Difference(topic, i, ta, "log_time", ta, tb)
+    f = first_field_difference(pa, pb)
+    return None if f is None else Difference(topic, i, ta, f[0], f[1], f[2])
+
+
+def _compare_topic(topic: str, a: list[tuple[int, dict]], b: list[tuple[int, dict]], prefix: bool
+                   ) -> tuple[Difference | None, int]:
+    """(the first difference on one topic, the number of differing messages): pairwise, then the surplus."""
+    first: Difference | None = None
+    n_diff = 0
+    n = min(len(a), len(b))
+    for i in range(n):
+        d = _message_difference(topic, i, a[i], b[i])
+        if d is not None:
+            n_diff += 1
+            first = first or d
+    if len(a) > len(b):
+        n_diff += len(a) - len(b)
+        first = first or Difference(topic, n, a[n][0], "(message)", a[n][1], _MISSING)
+    elif len(b) > len(a) and not prefix:
+        n_diff += len(b) - len(a)
+        first = first or Difference(topic, n, b[n][0], "(message)", _MISSING, b[n][1])
+    return first, n_diff
+
+
 def compare_logs(
     logged: dict[str, list[tuple[int, dict]]], resim: dict[str, list[tuple[int, dict]]], *, prefix: bool = False
 ) -> tuple[Difference | None, int, dict[str, int]]:
@@ -324,35 +355,18 @@ def compare_logs(
     Returns (the earliest difference in log time, the number of differing messages, messages compared per
     topic). ``prefix``: the logged messages need only be the start of the re-simulated ones (a salvaged log).
     """
+    topics = _topic_order(set(logged) | set(resim))
     diffs: list[Difference] = []
     n_diff = 0
     compared: dict[str, int] = {}
-    for topic in _topic_order(set(logged) | set(resim)):
+    for topic in topics:
         a, b = logged.get(topic, []), resim.get(topic, [])
-        first: Difference | None = None
-        n = min(len(a), len(b))
-        for i in range(n):
-            (ta, pa), (tb, pb) = a[i], b[i]
-            d = None
-            if ta != tb:
-                d = Difference(topic, i, ta, "log_time", ta, tb)
-            else:
-                f = first_field_difference(pa, pb)
-                if f is not None:
-                    d = Difference(topic, i, ta, f[0], f[1], f[2])
-            if d is not None:
-                n_diff += 1
-                first = first or d
-        compared[topic] = n
-        if len(a) > len(b):
-            n_diff += len(a) - len(b)
-            first = first or Difference(topic, n, a[n][0], "(message)", a[n][1], _MISSING)
-        elif len(b) > len(a) and not prefix:
-            n_diff += len(b) - len(a)
-            first = first or Difference(topic, n, b[n][0], "(message)", _MISSING, b[n][1])
+        first, n = _compare_topic(topic, a, b, prefix)
+        n_diff += n
+        compared[topic] = min(len(a), len(b))
         if first is not None:
             diffs.append(first)
-    order = {t: i for i, t in enumerate(_topic_order(set(logged) | set(resim)))}
+    order = {t: i for i, t in enumerate(topics)}
     best = min(diffs, key=lambda d: (d.log_time_ns, order[d.topic]), default=None)
     return best, n_diff, compared
 
@@ -428,30 +442,44 @@ def resimulate(
     return result, False
 
 
-def verify(source: Path | str | TrialLog, *, progress: Callable[[float, float], None] | None = None) -> VerifyResult:
-    """Re-simulate a logged trial and compare every message with the log (see the module docstring)."""
-    log = _as_log(source)
-    notes: list[str] = []
-    logged_version = log.metadata.get("software_version", "")
-    this_build = build_id()
-    if logged_version and logged_version != this_build:
-        notes.append(f"the log was written by navstudy {logged_version}, this is {this_build}: "
-                     "a difference may come from a change of the software")
-    md_sha = log.metadata.get("protocol_sha256", "")
-    if md_sha and hashlib.sha256(log.metadata["protocol_toml"].encode("utf-8")).hexdigest() != md_sha:
-        notes.append("the logged protocol_toml does not match the logged protocol_sha256")
-    steps = len(log.messages.get(lf.TOPIC_OPERATOR_COMMAND, []))
+def build_notes(logged_version: str, this_build: str, *, identical: bool) -> list[str]:
+    """What the builds say about the comparison: which build made the file, when it is not this one.
+
+    A log made by another build that re-simulates differently may show a change of the software (issue
+    #12), not damage; one made by this very build that differs points at the file (or the libraries).
+    """
+    if not logged_version:
+        return []
+    if logged_version != this_build:
+        if identical:
+            return [f"the file was made by navstudy {logged_version}; this is {this_build}, which re-simulates "
+                    "it the same"]
+        return [f"the file was made by navstudy {logged_version}; this is {this_build}: the difference may come "
+                "from a change of the software since, rather than from damage to the file"]
+    if not identical:
+        return [f"the log was written by this very build ({this_build}): the difference is in the file "
+                "(or in the libraries underneath, numpy and numba), not in navstudy"]
+    return []
+
+
+def _resimulated_messages(log: TrialLog, progress: Callable[[float, float], None] | None
+                          ) -> tuple[dict[str, list[tuple[int, dict]]], bool]:
+    """(the re-simulation's messages per topic, whether it wanted more input than was logged)."""
     with tempfile.TemporaryDirectory(prefix="navstudy-verify-") as td:
         out = Path(td) / "resimulated.mcap"
         _, exhausted = resimulate(log, out, progress=progress)
         written = out if out.exists() else partial_path(out)
         resim = read_trial(written)
+    return dict(resim.messages), exhausted
+
+
+def _comparable(log: TrialLog, resim_msgs: dict, exhausted: bool, steps: int) -> tuple[dict, dict, list[str]]:
+    """(logged, re-simulated messages, notes): the abort lines of a cut trial are set aside, and said so."""
     logged_msgs = dict(log.messages)
-    resim_msgs = dict(resim.messages)
-    incomplete = log.salvaged or not log.complete
+    notes = []
     if exhausted:
         resim_msgs[lf.TOPIC_EVENTS], _ = _strip_abort(resim_msgs.get(lf.TOPIC_EVENTS, []))
-    if incomplete:
+    if log.salvaged or not log.complete:
         logged_msgs[lf.TOPIC_EVENTS], reason = _strip_abort(logged_msgs.get(lf.TOPIC_EVENTS, []))
         if reason:
             notes.append(f"the log ends with {reason!r} (not compared)")
@@ -463,11 +491,24 @@ def verify(source: Path | str | TrialLog, *, progress: Callable[[float, float], 
         notes.append(f"the log is .partial (the trial did not end normally): compared its {steps} control steps")
     elif exhausted:
         notes.append(f"the re-simulation wanted more than the {steps} logged operator commands")
+    return logged_msgs, resim_msgs, notes
+
+
+def verify(source: Path | str | TrialLog, *, progress: Callable[[float, float], None] | None = None) -> VerifyResult:
+    """Re-simulate a logged trial and compare every message with the log (see the module docstring)."""
+    log = _as_log(source)
+    notes: list[str] = []
+    md_sha = log.metadata.get("protocol_sha256", "")
+    if md_sha and hashlib.sha256(log.metadata["protocol_toml"].encode("utf-8")).hexdigest() != md_sha:
+        notes.append("the logged protocol_toml does not match the logged protocol_sha256")
+    steps = len(log.messages.get(lf.TOPIC_OPERATOR_COMMAND, []))
+    resim_msgs, exhausted = _resimulated_messages(log, progress)
+    logged_msgs, resim_msgs, cut_notes = _comparable(log, resim_msgs, exhausted, steps)
+    incomplete = log.salvaged or not log.complete
     first, n_diff, compared = compare_logs(logged_msgs, resim_msgs, prefix=incomplete)
-    if first is not None and logged_version == this_build:
-        notes.append(f"the log was written by this very build ({this_build}): the difference is in the file "
-                     "(or in the libraries underneath, numpy and numba), not in navstudy")
-    return VerifyResult(log.path, first is None, first, n_diff, compared, steps, notes, prefix_only=incomplete)
+    builds = build_notes(log.metadata.get("software_version", ""), build_id(), identical=first is None)
+    return VerifyResult(log.path, first is None, first, n_diff, compared, steps, builds + notes + cut_notes,
+                        prefix_only=incomplete)
 
 
 # --------------------------------------------------------------------------------------------------
