@@ -3,6 +3,8 @@
 Registered by :func:`register` (called by ``experiment/cli.py``):
 
 * ``navstudy participants add|list|show|withdraw`` — the registry;
+* ``navstudy participants check [--data DIR]`` — SQLite's integrity check and the registry against the
+  trial files on disk (exit 0: all well, 1: problems found);
 * ``navstudy plan [DATA] [--protocol FILE] [--json FILE]`` — every participant's orders and the balance;
 * ``navstudy questionnaire [P03] [--data DIR] [--from-csv FILE] [--replace]``.
 
@@ -35,6 +37,7 @@ from typing import Any
 
 from participants.counterbalance import balance, make_plan
 from participants.errors import ParticipantsError
+from participants.pseudonyms import validate_pseudonym
 from participants.registry import HANDEDNESS, HAPTIC_EXPERIENCE, REGISTRY_FILE, Registry
 from participants.study import Study, default_protocol_path, load_study
 
@@ -86,10 +89,9 @@ def study_for(protocol: Path | None, data_dir: Path | None = None) -> Study:
     if data_dir is not None and (data_dir / REGISTRY_FILE).exists():
         # read-write: `participants add` calls this first, possibly while another process is still
         # creating the registry (a read-only open would refuse the not-yet-migrated file)
-        with Registry(data_dir).connect() as conn:
-            row = conn.execute("SELECT value FROM meta WHERE key = 'protocol'").fetchone()
-        if row is not None and Path(row["value"]).is_file():
-            return load_study(row["value"])
+        recorded = Registry(data_dir).protocol_path()
+        if recorded is not None and Path(recorded).is_file():
+            return load_study(recorded)
     return load_study(default_protocol_path())
 
 
@@ -99,6 +101,10 @@ def study_for(protocol: Path | None, data_dir: Path | None = None) -> Study:
 
 def cmd_add(args: argparse.Namespace) -> int:
     """``navstudy participants add``."""
+    if args.id is not None:
+        validate_pseudonym(args.id)
+    if args.replaces is not None:
+        validate_pseudonym(args.replaces, "--replaces pseudonym")
     study = study_for(args.protocol, args.data)
     reg = Registry(args.data, create=True)
     p = reg.add_participant(
@@ -151,6 +157,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def cmd_show(args: argparse.Namespace) -> int:
     """``navstudy participants show P03``."""
+    validate_pseudonym(args.pseudonym)
     reg = Registry(args.data)
     p = reg.get(args.pseudonym)
     sp = reg.plan(p.pseudonym)
@@ -191,8 +198,18 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_check(args: argparse.Namespace) -> int:
+    """``navstudy participants check [--data DIR]``: 0 when all is well, 1 when problems were found."""
+    from participants.check import check_data_folder, format_report
+
+    report = check_data_folder(args.data)
+    print(format_report(report))
+    return 0 if report.ok else 1
+
+
 def cmd_withdraw(args: argparse.Namespace) -> int:
     """``navstudy participants withdraw P03 --reason ...``."""
+    validate_pseudonym(args.pseudonym)
     reg = Registry(args.data)
     p = reg.withdraw(args.pseudonym, args.reason)
     print(f"{p.pseudonym} withdrawn on {p.withdrawn_at}: {p.withdrawal_reason} (their data are kept)")
@@ -222,15 +239,7 @@ def plan_document(study: Study, data_dir: Path | None = None) -> dict[str, Any]:
     withdrawn = []
     for sp in stored:
         p = people[sp.pseudonym]
-        entry = {
-            "id": sp.pseudonym,
-            "enrolled": True,
-            "simulated": p.simulated,
-            "plan_index": sp.plan.plan_index,
-            "williams_row": sp.plan.williams_row,
-            "scenario_order": list(sp.plan.scenario_order),
-            "condition_order": {s: list(v) for s, v in sp.plan.condition_order.items()},
-        }
+        entry = _plan_entry(sp.pseudonym, p.simulated, sp.plan)
         if p.withdrawn:
             withdrawn.append({**entry, "withdrawn_at": p.withdrawn_at})
         else:
@@ -242,15 +251,7 @@ def plan_document(study: Study, data_dir: Path | None = None) -> dict[str, Any]:
             entry, plan = by_slot[slot]
         else:
             plan = make_plan(slot, study.scenario_names, study.conditions, study.counterbalancing, study.seed)
-            entry = {
-                "id": None,
-                "enrolled": False,
-                "simulated": False,
-                "plan_index": slot,
-                "williams_row": plan.williams_row,
-                "scenario_order": list(plan.scenario_order),
-                "condition_order": {s: list(v) for s, v in plan.condition_order.items()},
-            }
+            entry = _plan_entry(None, False, plan)
         rows.append(entry)
         plans.append(plan)
     bal = balance(plans, study.scenario_names, study.conditions, study.counterbalancing)
@@ -263,6 +264,19 @@ def plan_document(study: Study, data_dir: Path | None = None) -> dict[str, Any]:
         "participants": rows,
         "withdrawn": withdrawn,
         "balance": bal,
+    }
+
+
+def _plan_entry(pseudonym: str | None, simulated: bool, plan: Any) -> dict[str, Any]:
+    """One slot of the plan document: its participant (None: not enrolled) and orders."""
+    return {
+        "id": pseudonym,
+        "enrolled": pseudonym is not None,
+        "simulated": simulated,
+        "plan_index": plan.plan_index,
+        "williams_row": plan.williams_row,
+        "scenario_order": list(plan.scenario_order),
+        "condition_order": {s: list(v) for s, v in plan.condition_order.items()},
     }
 
 
@@ -335,6 +349,8 @@ def cmd_questionnaire(args: argparse.Namespace) -> int:
     """``navstudy questionnaire [P03] [--data DIR] [--from-csv FILE] [--replace]``."""
     from participants.questionnaire import ask_questionnaire, read_csv_answers, store_questionnaire
 
+    if args.pseudonym is not None:
+        validate_pseudonym(args.pseudonym)
     reg = Registry(args.data)
     study = study_for(args.protocol, args.data)
     if args.from_csv is not None:
@@ -402,6 +418,7 @@ def session_command(
     from participants.session import SilentUI, TerminalUI, run_session
 
     try:
+        validate_pseudonym(args.pseudonym)
         study = study_for(args.protocol, args.data)
         reg = Registry(args.data)
         participant = reg.get(args.pseudonym)
@@ -428,7 +445,32 @@ def session_command(
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``participants``, ``plan`` and ``questionnaire`` to the ``navstudy`` parser."""
-    p = sub.add_parser("participants", help="the participant registry (add, list, show, withdraw)")
+    _register_participants(sub)
+    plan = sub.add_parser("plan", help="every participant's scenario and condition orders, and the balance")
+    plan.add_argument(
+        "data",
+        nargs="?",
+        type=Path,
+        default=Path(DEFAULT_DATA),
+        metavar="DATA",
+        help=f"the study's data folder (default ./{DEFAULT_DATA}; need not exist yet)",
+    )
+    add_protocol_argument(plan)
+    plan.add_argument("--json", type=Path, metavar="FILE", help="also write the plan and balance as JSON")
+    plan.set_defaults(func=_guard("plan", cmd_plan))
+
+    q = sub.add_parser("questionnaire", help="the post-session ratings (0-10 per condition, preferred condition)")
+    q.add_argument("pseudonym", nargs="?", metavar="PSEUDONYM", help="the participant (optional with --from-csv)")
+    add_data_argument(q)
+    add_protocol_argument(q)
+    q.add_argument("--from-csv", type=Path, metavar="FILE", help="import answers from a CSV file instead of asking")
+    q.add_argument("--replace", action="store_true", help="record new answers; the old ones are kept as superseded")
+    q.set_defaults(func=_guard("questionnaire", cmd_questionnaire))
+
+
+def _register_participants(sub: argparse._SubParsersAction) -> None:
+    """``navstudy participants add|list|show|withdraw|check``."""
+    p = sub.add_parser("participants", help="the participant registry (add, list, show, withdraw, check)")
     psub = p.add_subparsers(dest="participants_command", metavar="ACTION")
     psub.required = True
 
@@ -461,23 +503,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_data_argument(wd)
     wd.set_defaults(func=_guard("participants withdraw", cmd_withdraw))
 
-    plan = sub.add_parser("plan", help="every participant's scenario and condition orders, and the balance")
-    plan.add_argument(
-        "data",
-        nargs="?",
-        type=Path,
-        default=Path(DEFAULT_DATA),
-        metavar="DATA",
-        help=f"the study's data folder (default ./{DEFAULT_DATA}; need not exist yet)",
+    chk = psub.add_parser(
+        "check", help="SQLite's integrity check, and the registry against the trial files on disk (exit 1: problems)"
     )
-    add_protocol_argument(plan)
-    plan.add_argument("--json", type=Path, metavar="FILE", help="also write the plan and balance as JSON")
-    plan.set_defaults(func=_guard("plan", cmd_plan))
-
-    q = sub.add_parser("questionnaire", help="the post-session ratings (0-10 per condition, preferred condition)")
-    q.add_argument("pseudonym", nargs="?", metavar="PSEUDONYM", help="the participant (optional with --from-csv)")
-    add_data_argument(q)
-    add_protocol_argument(q)
-    q.add_argument("--from-csv", type=Path, metavar="FILE", help="import answers from a CSV file instead of asking")
-    q.add_argument("--replace", action="store_true", help="record new answers; the old ones are kept as superseded")
-    q.set_defaults(func=_guard("questionnaire", cmd_questionnaire))
+    add_data_argument(chk)
+    chk.set_defaults(func=_guard("participants check", cmd_check))

@@ -31,7 +31,7 @@ from pathlib import Path
 import pandas as pd
 
 from participants.errors import ParticipantsError
-from participants.registry import Registry
+from participants.registry import Participant, Registry
 
 TRIAL_COLUMNS = [
     "participant",
@@ -172,8 +172,31 @@ def export_tables(
             unmatched.to_csv(written["unmatched_metrics"], index=False)
     written["trials"] = out_dir / "trials.csv"
     trials.to_csv(written["trials"], index=False)
-
+    written["questionnaire"] = out_dir / "questionnaire.csv"
+    questionnaire_frame(registry).to_csv(written["questionnaire"], index=False)
     people = registry.participants()
+    written["participants"] = out_dir / "participants.csv"
+    participants_frame(registry, people).to_csv(written["participants"], index=False)
+    if with_demographics:
+        written["demographics"] = out_dir / "demographics.csv"
+        demographics_frame(people).to_csv(written["demographics"], index=False)
+    return written
+
+
+_QUESTIONNAIRE_COLUMNS = [
+    "participant",
+    "scenario",
+    "condition",
+    "rating",
+    "preferred",
+    "simulated",
+    "source",
+    "submitted_at",
+]
+
+
+def questionnaire_frame(registry: Registry) -> pd.DataFrame:
+    """One row per current questionnaire rating (``preferred`` 1 on the scenario's preferred condition)."""
     qrows = []
     for rec in registry.questionnaires():
         for scenario, per in rec.answers.ratings.items():
@@ -190,12 +213,11 @@ def export_tables(
                         "submitted_at": rec.submitted_at,
                     }
                 )
-    written["questionnaire"] = out_dir / "questionnaire.csv"
-    pd.DataFrame(
-        qrows,
-        columns=["participant", "scenario", "condition", "rating", "preferred", "simulated", "source", "submitted_at"],
-    ).to_csv(written["questionnaire"], index=False)
+    return pd.DataFrame(qrows, columns=_QUESTIONNAIRE_COLUMNS)
 
+
+def participants_frame(registry: Registry, people: list[Participant]) -> pd.DataFrame:
+    """One row per participant: enrolment, plan slot and orders, withdrawal (no demographics)."""
     plans = {sp.pseudonym: sp.plan for sp in registry.plans()}
     prow = [
         {
@@ -211,27 +233,21 @@ def export_tables(
         }
         for p in people
     ]
-    written["participants"] = out_dir / "participants.csv"
-    pd.DataFrame(prow, columns=PARTICIPANT_COLUMNS).astype({"williams_row": "Int64"}).to_csv(
-        written["participants"], index=False
-    )
+    return pd.DataFrame(prow, columns=PARTICIPANT_COLUMNS).astype({"williams_row": "Int64"})
 
-    if with_demographics:
-        drow = [
-            {
-                "participant": p.pseudonym,
-                "age": p.age,
-                "gender": p.gender,
-                "handedness": p.handedness,
-                "haptic_experience": p.haptic_experience,
-                "consent_time": p.consent_time,
-                "withdrawal_reason": p.withdrawal_reason,
-                "notes": p.notes,
-            }
-            for p in people
-        ]
-        written["demographics"] = out_dir / "demographics.csv"
-        pd.DataFrame(drow, columns=DEMOGRAPHIC_COLUMNS).astype({"age": "Int64"}).to_csv(
-            written["demographics"], index=False
-        )
-    return written
+
+def demographics_frame(people: list[Participant]) -> pd.DataFrame:
+    drow = [
+        {
+            "participant": p.pseudonym,
+            "age": p.age,
+            "gender": p.gender,
+            "handedness": p.handedness,
+            "haptic_experience": p.haptic_experience,
+            "consent_time": p.consent_time,
+            "withdrawal_reason": p.withdrawal_reason,
+            "notes": p.notes,
+        }
+        for p in people
+    ]
+    return pd.DataFrame(drow, columns=DEMOGRAPHIC_COLUMNS).astype({"age": "Int64"})

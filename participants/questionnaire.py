@@ -51,6 +51,7 @@ import numpy as np
 
 from participants.counterbalance import Plan
 from participants.errors import ParticipantsError
+from participants.pseudonyms import validate_pseudonym
 from participants.registry import QuestionnaireAnswers, QuestionnaireRecord, Registry
 from participants.study import Study
 
@@ -202,6 +203,40 @@ def read_csv_answers(path: str | Path, study: Study, pseudonym: str | None = Non
     rows are read. Errors name the file, the row and the column.
     """
     path = Path(path)
+    reader, header = _csv_reader(path, pseudonym)
+    ratings: dict[str, dict[str, dict[str, int]]] = {}
+    seen: dict[tuple[str, str, str], int] = {}
+    prefs: dict[tuple[str, str], list[tuple[int, str]]] = {}
+    for rownum, row in enumerate(reader, start=2):
+        if all((v or "").strip() == "" for v in row.values() if isinstance(v, str)):
+            continue  # a blank line
+        who = (row.get("participant") or "").strip() if "participant" in header else pseudonym
+        if not who:
+            raise ParticipantsError(f"{path}: row {rownum}, column 'participant': empty")
+        if pseudonym is not None and who != pseudonym:
+            continue
+        try:
+            validate_pseudonym(who)
+        except ParticipantsError as exc:
+            raise ParticipantsError(f"{path}: row {rownum}, column 'participant': {exc}") from None
+        scenario, condition, rating, preferred = _csv_row(path, rownum, row, study)
+        key = (who, scenario, condition)
+        if key in seen:
+            raise ParticipantsError(
+                f"{path}: row {rownum}: a second rating for {who}, {scenario}, {condition} "
+                f"(the first is on row {seen[key]})"
+            )
+        seen[key] = rownum
+        ratings.setdefault(who, {}).setdefault(scenario, {})[condition] = rating
+        if preferred:
+            prefs.setdefault((who, scenario), []).append((rownum, condition))
+    if not ratings:
+        raise ParticipantsError(f"{path}: no answers" + (f" for {pseudonym}" if pseudonym else ""))
+    return {who: _csv_answers(path, study, who, per, prefs) for who, per in ratings.items()}
+
+
+def _csv_reader(path: Path, pseudonym: str | None) -> tuple[csv.DictReader, list[str]]:
+    """The CSV reader (``,`` or ``;``) with a stripped header holding the needed columns."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -224,82 +259,67 @@ def read_csv_answers(path: str | Path, study: Study, pseudonym: str | None = Non
             f"{path}: missing column(s) {', '.join(missing)}; the header is {', '.join(header) or '(empty)'} "
             f"and must include {', '.join(needed)}"
         )
-    ratings: dict[str, dict[str, dict[str, int]]] = {}
-    seen: dict[tuple[str, str, str], int] = {}
-    prefs: dict[tuple[str, str], list[tuple[int, str]]] = {}
-    order: list[str] = []
-    for rownum, row in enumerate(reader, start=2):
-        if all((v or "").strip() == "" for v in row.values() if isinstance(v, str)):
-            continue  # a blank line
-        who = (row.get("participant") or "").strip() if "participant" in header else pseudonym
-        if pseudonym is not None and who != pseudonym:
-            if who == "":
-                raise ParticipantsError(f"{path}: row {rownum}, column 'participant': empty")
-            continue
+    return reader, header
 
-        def cell(column: str, rownum: int = rownum, row: dict = row) -> str:
-            return (row.get(column) or "").strip()
 
-        if not who:
-            raise ParticipantsError(f"{path}: row {rownum}, column 'participant': empty")
-        scenario = cell("scenario")
-        if scenario not in study.scenario_names:
+def _csv_row(path: Path, rownum: int, row: dict[str, Any], study: Study) -> tuple[str, str, int, bool]:
+    """Scenario, condition, rating and the preferred flag of one row, each checked."""
+
+    def cell(column: str) -> str:
+        return (row.get(column) or "").strip()
+
+    where = f"{path}: row {rownum}, column"
+    scenario = cell("scenario")
+    if scenario not in study.scenario_names:
+        raise ParticipantsError(
+            f"{where} 'scenario': {scenario!r} is not a scenario of the study; "
+            f"expected one of {', '.join(study.scenario_names)}"
+        )
+    condition = cell("condition")
+    if condition not in study.conditions:
+        raise ParticipantsError(
+            f"{where} 'condition': {condition!r} is not a condition of the study; "
+            f"expected one of {', '.join(study.conditions)}"
+        )
+    try:
+        rating = parse_rating(cell("rating"), study)
+    except ValueError:
+        raise ParticipantsError(
+            f"{where} 'rating': {cell('rating')!r} is not valid; expected {_scale_text(study)}"
+        ) from None
+    flag = cell("preferred").lower()
+    if flag not in _TRUE | _FALSE:
+        raise ParticipantsError(
+            f"{where} 'preferred': {cell('preferred')!r} is not valid; expected 1 or 0 (yes/no, true/false, or empty)"
+        )
+    return scenario, condition, rating, flag in _TRUE
+
+
+def _csv_answers(
+    path: Path,
+    study: Study,
+    who: str,
+    ratings: dict[str, dict[str, int]],
+    prefs: dict[tuple[str, str], list[tuple[int, str]]],
+) -> QuestionnaireAnswers:
+    """One participant's answers: every scenario × condition rated, exactly one preferred per scenario."""
+    preferred: dict[str, str] = {}
+    for scenario in study.scenario_names:
+        if scenario not in ratings:
+            raise ParticipantsError(f"{path}: {who}, {scenario}: no ratings")
+        for condition in study.conditions:
+            if condition not in ratings[scenario]:
+                raise ParticipantsError(f"{path}: {who}, {scenario}: no rating for condition {condition}")
+        marked = prefs.get((who, scenario), [])
+        if len(marked) != 1:
+            rows = f" (rows {', '.join(str(r) for r, _ in marked)})" if marked else ""
             raise ParticipantsError(
-                f"{path}: row {rownum}, column 'scenario': {scenario!r} is not a scenario of the study; "
-                f"expected one of {', '.join(study.scenario_names)}"
+                f"{path}: {who}, {scenario}: {len(marked)} rows marked preferred{rows}; expected exactly one"
             )
-        condition = cell("condition")
-        if condition not in study.conditions:
-            raise ParticipantsError(
-                f"{path}: row {rownum}, column 'condition': {condition!r} is not a condition of the study; "
-                f"expected one of {', '.join(study.conditions)}"
-            )
-        try:
-            rating = parse_rating(cell("rating"), study)
-        except ValueError:
-            raise ParticipantsError(
-                f"{path}: row {rownum}, column 'rating': {cell('rating')!r} is not valid; expected {_scale_text(study)}"
-            ) from None
-        flag = cell("preferred").lower()
-        if flag not in _TRUE | _FALSE:
-            raise ParticipantsError(
-                f"{path}: row {rownum}, column 'preferred': {cell('preferred')!r} is not valid; expected 1 or 0 "
-                "(yes/no, true/false, or empty)"
-            )
-        key = (who, scenario, condition)
-        if key in seen:
-            raise ParticipantsError(
-                f"{path}: row {rownum}: a second rating for {who}, {scenario}, {condition} "
-                f"(the first is on row {seen[key]})"
-            )
-        seen[key] = rownum
-        if who not in ratings:
-            ratings[who] = {}
-            order.append(who)
-        ratings[who].setdefault(scenario, {})[condition] = rating
-        if flag in _TRUE:
-            prefs.setdefault((who, scenario), []).append((rownum, condition))
-    if not order:
-        raise ParticipantsError(f"{path}: no answers" + (f" for {pseudonym}" if pseudonym else ""))
-    out: dict[str, QuestionnaireAnswers] = {}
-    for who in order:
-        preferred: dict[str, str] = {}
-        for scenario in study.scenario_names:
-            if scenario not in ratings[who]:
-                raise ParticipantsError(f"{path}: {who}, {scenario}: no ratings")
-            for condition in study.conditions:
-                if condition not in ratings[who][scenario]:
-                    raise ParticipantsError(f"{path}: {who}, {scenario}: no rating for condition {condition}")
-            marked = prefs.get((who, scenario), [])
-            if len(marked) != 1:
-                rows = f" (rows {', '.join(str(r) for r, _ in marked)})" if marked else ""
-                raise ParticipantsError(
-                    f"{path}: {who}, {scenario}: {len(marked)} rows marked preferred{rows}; expected exactly one"
-                )
-            preferred[scenario] = marked[0][1]
-        out[who] = QuestionnaireAnswers(ratings[who], preferred)
-        validate_answers(study, out[who], f"{path}: {who}")
-    return out
+        preferred[scenario] = marked[0][1]
+    answers = QuestionnaireAnswers(ratings, preferred)
+    validate_answers(study, answers, f"{path}: {who}")
+    return answers
 
 
 # --------------------------------------------------------------------------------------------------

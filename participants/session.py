@@ -13,6 +13,10 @@ planned order, it
    returned dict (stored as JSON), or ``aborted`` if it raised (the exception is re-raised as
    :class:`~participants.errors.SessionAbortedError`; Ctrl-C as ``KeyboardInterrupt``).
 
+Before anything else, the registry is copied (SQLite's online backup API) to
+``DATA/backups/registry-<UTC time>.sqlite``; the newest five are kept, so a damaged registry can be
+restored (``navstudy participants check`` tells whether it is damaged).
+
 Resuming is running it again: completed trials are skipped; an attempt left ``running`` by a crash
 (power cut, SIGKILL, …) is marked ``aborted`` — its ``.partial`` file is kept untouched and handed to
 the optional ``salvage(path)`` hook — and the trial is re-run as the next attempt number. If the crash
@@ -29,7 +33,6 @@ scenario, condition and attempt number.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
 import sys
 import time
@@ -40,8 +43,8 @@ from typing import Any, Protocol, TextIO
 
 from participants.counterbalance import trial_seed
 from participants.errors import ParticipantsError, SessionAbortedError
-from participants.registry import Attempt, Registry, partial_path, trial_relpath
-from participants.study import Study
+from participants.registry import Attempt, Participant, Registry, partial_path, sha256_file, trial_relpath
+from participants.study import ScenarioSpec, Study
 
 __all__ = [
     "SessionResult",
@@ -174,11 +177,7 @@ class SessionResult:
     completed: tuple[Attempt, ...]  # attempts completed by this run
     recovered: tuple[Attempt, ...]  # attempts found running at start (now aborted or complete)
     results: tuple[dict[str, Any] | None, ...]  # what run_trial returned, one per completed attempt
-
-
-def sha256_file(path: Path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
+    backup: Path | None = None  # the registry's backup made when the session started
 
 
 @contextlib.contextmanager
@@ -257,20 +256,16 @@ def run_session(
 ) -> SessionResult:
     """Run (or resume) ``pseudonym``'s planned trials; see the module docstring for the bookkeeping.
 
-    Raises :class:`ParticipantsError` for an unknown or withdrawn participant, a protocol that does not
-    match the registry's design, or a second session for the same participant;
+    First the registry is backed up (:meth:`Registry.backup`: ``DATA/backups/registry-<UTC time>.sqlite``,
+    the newest few kept). Raises :class:`ParticipantsError` for an unknown or withdrawn participant, a
+    protocol that does not match the registry's design, or a second session for the same participant;
     :class:`SessionAbortedError` when ``run_trial`` raised (the attempt is then recorded ``aborted``).
     """
     data_dir = Path(data_dir)
     reg = Registry(data_dir)
-    participant = reg.get(pseudonym)
-    if participant.withdrawn:
-        raise ParticipantsError(
-            f"{pseudonym} withdrew on {participant.withdrawn_at} ({participant.withdrawal_reason}); "
-            "no trials are run for a withdrawn participant"
-        )
-    reg.check_study(study)
+    participant = _runnable(reg, pseudonym, study)
     with _session_lock(data_dir, pseudonym):
+        backup = reg.backup()
         recovered = _recover(reg, pseudonym, salvage, ui)
         plan = reg.plan(pseudonym).plan
         trials = plan.trials()
@@ -280,63 +275,23 @@ def run_session(
         ui.progress(done, len(trials), f"{pseudonym}: {done} of {len(trials)} trials complete")
         completed: list[Attempt] = []
         results: list[dict[str, Any] | None] = []
-        shown_scenario = None
         for i, (scenario, position, condition) in enumerate(todo):
             spec_s = study.scenario(scenario)
             n_in_scenario = len(plan.condition_order[scenario])
-            if scenario != shown_scenario:
-                ui.instructions(spec_s.title, spec_s.instructions)
-                shown_scenario = scenario
-            ui.instructions(f"{spec_s.title} — trial {position} of {n_in_scenario}", study.instructions_for(condition))
+            _introduce(
+                ui, study, spec_s, (position, n_in_scenario), condition, first=i == 0 or todo[i - 1][0] != scenario
+            )
             ui.wait_for_experimenter(
                 f"{pseudonym}: {scenario} trial {position}/{n_in_scenario} ({condition}) — press Enter to start"
             )
-            attempt = reg.start_attempt(study, pseudonym, scenario, position, condition)
-            out_path = data_dir / attempt.path
-            out_path.parent.mkdir(parents=True, exist_ok=True)
-            spec = TrialSpec(
-                pseudonym=pseudonym,
-                scenario=scenario,
-                condition=condition,
-                position=position,
-                attempt=attempt.attempt,
-                seed=attempt.seed,
-                scenario_protocol=spec_s.protocol,
-                simulated=participant.simulated,
-            )
-            try:
-                result = run_trial(spec, out_path)
-            except BaseException as exc:
-                what = "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else "raised"
-                aborted = reg.abort_attempt(attempt.id, f"run_trial {what}: {type(exc).__name__}: {exc}")
-                _salvage(reg, aborted, partial_path(out_path), salvage, ui)
-                if isinstance(exc, Exception):
-                    raise SessionAbortedError(
-                        f"{pseudonym} {scenario}/{condition} attempt {attempt.attempt} failed: "
-                        f"{type(exc).__name__}: {exc}; it is recorded as aborted — run the session again "
-                        "to resume with a new attempt"
-                    ) from exc
-                raise
-            if not out_path.is_file():
-                reg.abort_attempt(attempt.id, "run_trial returned but wrote no file at the attempt's path")
-                raise SessionAbortedError(
-                    f"{pseudonym} {scenario}/{condition} attempt {attempt.attempt}: "
-                    "the trial runner returned "
-                    f"but {out_path} does not exist; recorded as aborted"
-                )
-            stored = result if isinstance(result, dict) else None
-            completed.append(reg.complete_attempt(attempt.id, sha256_file(out_path), stored))
-            results.append(stored)
+            spec = _Trial(participant.pseudonym, spec_s, position, condition, participant.simulated)
+            attempt, result = _run_one(reg, study, spec, run_trial, salvage, ui)
+            completed.append(attempt)
+            results.append(result)
             done += 1
             ui.progress(done, len(trials), f"{pseudonym}: {scenario}/{condition} complete")
             if i + 1 < len(todo):
-                nxt = todo[i + 1][0]
-                if nxt == scenario:
-                    ui.break_screen(study.between_trials_s, "rest before the next trial")
-                else:
-                    ui.break_screen(
-                        max(study.between_scenarios_s, spec_s.break_after_s), "rest before the next scenario"
-                    )
+                _rest(ui, study, spec_s, same_scenario=todo[i + 1][0] == scenario)
         return SessionResult(
             pseudonym=pseudonym,
             total=len(trials),
@@ -344,4 +299,86 @@ def run_session(
             completed=tuple(completed),
             recovered=tuple(recovered),
             results=tuple(results),
+            backup=backup,
         )
+
+
+def _runnable(reg: Registry, pseudonym: str, study: Study) -> Participant:
+    """The participant, if registered and not withdrawn, and ``study`` the registry's design."""
+    participant = reg.get(pseudonym)
+    if participant.withdrawn:
+        raise ParticipantsError(
+            f"{pseudonym} withdrew on {participant.withdrawn_at} ({participant.withdrawal_reason}); "
+            "no trials are run for a withdrawn participant"
+        )
+    reg.check_study(study)
+    return participant
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """One planned trial of a session, before it has an attempt."""
+
+    pseudonym: str
+    scenario: ScenarioSpec
+    position: int
+    condition: str
+    simulated: bool
+
+
+def _run_one(
+    reg: Registry, study: Study, trial: _Trial, run_trial: RunTrial, salvage: Salvage | None, ui: SessionUI
+) -> tuple[Attempt, dict[str, Any] | None]:
+    """Start an attempt, run it, and record it complete (or aborted, raising)."""
+    pseudonym, scenario, condition = trial.pseudonym, trial.scenario.name, trial.condition
+    attempt = reg.start_attempt(study, pseudonym, scenario, trial.position, condition)
+    out_path = reg.data_dir / attempt.path
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    spec = TrialSpec(
+        pseudonym=pseudonym,
+        scenario=scenario,
+        condition=condition,
+        position=trial.position,
+        attempt=attempt.attempt,
+        seed=attempt.seed,
+        scenario_protocol=trial.scenario.protocol,
+        simulated=trial.simulated,
+    )
+    try:
+        result = run_trial(spec, out_path)
+    except BaseException as exc:
+        what = "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else "raised"
+        aborted = reg.abort_attempt(attempt.id, f"run_trial {what}: {type(exc).__name__}: {exc}")
+        _salvage(reg, aborted, partial_path(out_path), salvage, ui)
+        if isinstance(exc, Exception):
+            raise SessionAbortedError(
+                f"{pseudonym} {scenario}/{condition} attempt {attempt.attempt} failed: "
+                f"{type(exc).__name__}: {exc}; it is recorded as aborted — run the session again "
+                "to resume with a new attempt"
+            ) from exc
+        raise
+    if not out_path.is_file():
+        reg.abort_attempt(attempt.id, "run_trial returned but wrote no file at the attempt's path")
+        raise SessionAbortedError(
+            f"{pseudonym} {scenario}/{condition} attempt {attempt.attempt}: the trial runner returned "
+            f"but {out_path} does not exist; recorded as aborted"
+        )
+    stored = result if isinstance(result, dict) else None
+    return reg.complete_attempt(attempt.id, sha256_file(out_path), stored), stored
+
+
+def _introduce(
+    ui: SessionUI, study: Study, spec: ScenarioSpec, place: tuple[int, int], condition: str, *, first: bool
+) -> None:
+    """The scenario's instructions (before its first trial) and the condition's, for trial ``place``
+    (position, of how many)."""
+    if first:
+        ui.instructions(spec.title, spec.instructions)
+    ui.instructions(f"{spec.title} — trial {place[0]} of {place[1]}", study.instructions_for(condition))
+
+
+def _rest(ui: SessionUI, study: Study, spec: ScenarioSpec, *, same_scenario: bool) -> None:
+    if same_scenario:
+        ui.break_screen(study.between_trials_s, "rest before the next trial")
+    else:
+        ui.break_screen(max(study.between_scenarios_s, spec.break_after_s), "rest before the next scenario")

@@ -189,9 +189,42 @@ _SCENARIO_WHAT = "a scenario name: lower-case letters, digits and '_', starting 
 
 
 def load_study(path: str | Path) -> Study:
-    """Read and check a study protocol file; raise :class:`StudyFileError` with one clear message."""
+    """Read and check a study protocol file; raise :class:`StudyFileError` with one clear message.
+
+    Last, each scenario entry's protocol file is read (TOML only) and its ``[protocol] scenario`` must be
+    the entry's name: a study cannot run one scenario's trials under another's label.
+    """
     path = Path(path)
     c = _Checker(path)
+    data = _read_toml(c, path)
+    c.keys(data, _TOP_KEYS, "")
+    name, title, n_participants, seed, method, conditions = _study_table(c, data)
+    br = c.table(data, "breaks", "", required=False)
+    c.keys(br, _BREAK_KEYS, "breaks")
+    between_trials = float(c.value(br, "between_trials_s", "breaks", "number", default=0, min=0))
+    between_scenarios = float(c.value(br, "between_scenarios_s", "breaks", "number", default=0, min=0))
+    scenarios = _scenarios(c, data, path)
+    instr = _condition_instructions(c, data, conditions)
+    qs = _questionnaire(c, data)
+    for i, spec in enumerate(scenarios):
+        _check_scenario_kind(c, f"scenarios[{i}]", spec)
+    return Study(
+        path=path,
+        name=name,
+        title=title,
+        n_participants=n_participants,
+        seed=seed,
+        counterbalancing=method,
+        conditions=tuple(conditions),
+        scenarios=tuple(scenarios),
+        between_trials_s=between_trials,
+        between_scenarios_s=between_scenarios,
+        condition_instructions=instr,
+        questionnaire=qs,
+    )
+
+
+def _read_toml(c: _Checker, path: Path) -> dict[str, Any]:
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
@@ -199,13 +232,15 @@ def load_study(path: str | Path) -> Study:
     except OSError as exc:
         raise c.fail(f"cannot be read: {exc.strerror}") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        return tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise c.fail("is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise c.fail(f"is not valid TOML: {exc}") from None
 
-    c.keys(data, _TOP_KEYS, "")
+
+def _study_table(c: _Checker, data: dict[str, Any]) -> tuple[str, str, int, int, str, list[str]]:
+    """``[study]``: name, title, participants, seed, counterbalancing, conditions."""
     st = c.table(data, "study", "")
     c.keys(st, _STUDY_KEYS, "study")
     name = c.value(st, "name", "study", "text", nonempty=True)
@@ -227,12 +262,11 @@ def load_study(path: str | Path) -> Study:
     dupes = sorted({x for x in conditions if conditions.count(x) > 1})
     if dupes:
         raise c.fail(f"key 'study.conditions': value {conditions!r} lists {', '.join(dupes)} more than once")
+    return name, title, n_participants, seed, method, conditions
 
-    br = c.table(data, "breaks", "", required=False)
-    c.keys(br, _BREAK_KEYS, "breaks")
-    between_trials = float(c.value(br, "between_trials_s", "breaks", "number", default=0, min=0))
-    between_scenarios = float(c.value(br, "between_scenarios_s", "breaks", "number", default=0, min=0))
 
+def _scenarios(c: _Checker, data: dict[str, Any], path: Path) -> list[ScenarioSpec]:
+    """``[[scenarios]]``: one entry per scenario, its protocol resolved against the study file."""
     sc = data.get("scenarios")
     if "scenarios" not in data:
         raise c.fail("missing [[scenarios]] (one table per scenario, with name and protocol)")
@@ -257,7 +291,10 @@ def load_study(path: str | Path) -> Study:
     dupes = sorted({x for x in names if names.count(x) > 1})
     if dupes:
         raise c.fail(f"key 'scenarios': scenario name {dupes[0]!r} is used more than once")
+    return scenarios
 
+
+def _condition_instructions(c: _Checker, data: dict[str, Any], conditions: list[str]) -> tuple[tuple[str, str], ...]:
     ci = c.table(data, "condition_instructions", "")
     for key, value in ci.items():
         if key not in conditions:
@@ -265,8 +302,10 @@ def load_study(path: str | Path) -> Study:
                 f"unknown key 'condition_instructions.{key}' (value {value!r}); expected one of the "
                 f"conditions: {', '.join(conditions)}"
             )
-    instr = tuple((label, c.value(ci, label, "condition_instructions", "text", nonempty=True)) for label in conditions)
+    return tuple((label, c.value(ci, label, "condition_instructions", "text", nonempty=True)) for label in conditions)
 
+
+def _questionnaire(c: _Checker, data: dict[str, Any]) -> QuestionnaireSettings:
     q = c.table(data, "questionnaire", "", required=False)
     c.keys(q, _QUESTIONNAIRE_KEYS, "questionnaire")
     d = QuestionnaireSettings()
@@ -283,17 +322,37 @@ def load_study(path: str | Path) -> Study:
             f"key 'questionnaire.scale_max': value {qs.scale_max!r} is not valid; expected a whole number "
             f"greater than questionnaire.scale_min ({qs.scale_min})"
         )
-    return Study(
-        path=path,
-        name=name,
-        title=title,
-        n_participants=n_participants,
-        seed=seed,
-        counterbalancing=method,
-        conditions=tuple(conditions),
-        scenarios=tuple(scenarios),
-        between_trials_s=between_trials,
-        between_scenarios_s=between_scenarios,
-        condition_instructions=instr,
-        questionnaire=qs,
-    )
+    return qs
+
+
+def protocol_scenario(path: Path) -> str:
+    """The ``[protocol] scenario`` of a scenario protocol file, read as TOML only (the protocol itself is
+    checked by the experiment when a trial runs); a :class:`ValueError` says what is wrong with the file."""
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError("does not exist") from None
+    except OSError as exc:
+        raise ValueError(f"cannot be read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ValueError("is not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"is not valid TOML: {exc}") from None
+    table = data.get("protocol")
+    kind = table.get("scenario") if isinstance(table, dict) else None
+    if not isinstance(kind, str) or not kind:
+        raise ValueError("has no [protocol] scenario, so it is not a scenario protocol (e.g. power_grid.toml)")
+    return kind
+
+
+def _check_scenario_kind(c: _Checker, where: str, spec: ScenarioSpec) -> None:
+    """The entry's protocol file must be a protocol of the entry's scenario."""
+    try:
+        kind = protocol_scenario(spec.protocol)
+    except ValueError as exc:
+        raise c.fail(f"key '{where}.protocol' (scenario {spec.name!r}): {spec.protocol} {exc}") from None
+    if kind != spec.name:
+        raise c.fail(
+            f"key '{where}.protocol' (scenario {spec.name!r}): {spec.protocol} is a protocol of scenario "
+            f"{kind!r}, not {spec.name!r}; point the entry at a {spec.name} protocol"
+        )

@@ -12,6 +12,17 @@ from participants.registry import partial_path
 
 REPO = Path(__file__).resolve().parents[2]
 STUDY_FILE = REPO / "protocols" / "study.toml"
+SCENARIO_FILES = ("power_grid.toml", "infrastructure_monitoring.toml")
+
+
+def write_study(folder: Path, text: str, name: str = "study.toml") -> Path:
+    """A study file with ``text`` in ``folder``, beside copies of the shipped scenario protocols it names."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for scenario in SCENARIO_FILES:
+        (folder / scenario).write_text((STUDY_FILE.parent / scenario).read_text())
+    path = folder / name
+    path.write_text(text)
+    return path
 
 
 def fake_run_trial(spec, out: Path) -> dict:

@@ -186,10 +186,11 @@ def test_session_command_helper(registry, study, capsys):
 
 
 def test_plan_with_the_random_method(tmp_path, capsys):
-    from participants_testkit import STUDY_FILE
+    from participants_testkit import STUDY_FILE, write_study
 
-    proto = tmp_path / "study.toml"
-    proto.write_text(STUDY_FILE.read_text().replace('counterbalancing = "williams"', 'counterbalancing = "random"'))
+    proto = write_study(
+        tmp_path, STUDY_FILE.read_text().replace('counterbalancing = "williams"', 'counterbalancing = "random"')
+    )
     assert run_cli(["plan", str(tmp_path / "none"), "--protocol", str(proto)]) == 0
     text = capsys.readouterr().out
     assert "study cognetti2020-section5: random, seed 20200531, 10 planned participants, 0 enrolled" in text

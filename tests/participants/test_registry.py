@@ -5,10 +5,11 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-from participants_testkit import STUDY_FILE, simultaneously_on_fresh_folders
+from participants_testkit import STUDY_FILE, simultaneously_on_fresh_folders, write_study
 
 from participants.errors import ParticipantsError
-from participants.registry import SCHEMA_VERSION, Registry, trial_relpath
+from participants.registry import SCHEMA_VERSION, Registry, schema, trial_relpath
+from participants.registry.connection import retry_while_locked
 from participants.study import load_study
 
 
@@ -76,8 +77,7 @@ def test_duplicate_pseudonym_and_changed_design_are_refused(registry, study, tmp
     registry.add_participant(study, pseudonym="P01")
     with pytest.raises(ParticipantsError, match="participant p01 is already registered"):
         registry.add_participant(study, pseudonym="p01")
-    other = tmp_path / "other.toml"
-    other.write_text(STUDY_FILE.read_text().replace("seed = 20200531", "seed = 1"))
+    other = write_study(tmp_path, STUDY_FILE.read_text().replace("seed = 20200531", "seed = 1"), "other.toml")
     with pytest.raises(ParticipantsError) as info:
         registry.add_participant(load_study(other))
     assert "seed is 1 there but 20200531 in the registry" in str(info.value)
@@ -160,14 +160,14 @@ def test_locked_retry_gives_up_at_the_timeout_and_passes_other_errors_through(tm
         if len(calls) <= 2:
             raise sqlite3.OperationalError("database is locked")
 
-    reg._retry_while_locked(locked_twice)
+    retry_while_locked(locked_twice, reg.timeout)
     assert len(calls) == 3
 
     def always_locked():
         raise sqlite3.OperationalError("database is locked")
 
     with pytest.raises(sqlite3.OperationalError, match="locked"):
-        reg._retry_while_locked(always_locked)
+        retry_while_locked(always_locked, reg.timeout)
 
     def other_error():
         calls.append(1)
@@ -175,7 +175,7 @@ def test_locked_retry_gives_up_at_the_timeout_and_passes_other_errors_through(tm
 
     calls.clear()
     with pytest.raises(sqlite3.OperationalError, match="no such table"):
-        reg._retry_while_locked(other_error)
+        retry_while_locked(other_error, reg.timeout)
     assert len(calls) == 1
 
 
@@ -195,16 +195,16 @@ def test_read_only_registry_reads_and_refuses_writes(tmp_path, registry):
         Registry(tmp_path / "x", create=True, read_only=True)
 
 
-def test_read_only_registry_does_not_migrate_an_old_one(tmp_path):
-    data = tmp_path / "old"
-    data.mkdir()
-    conn = sqlite3.connect(data / "registry.sqlite")
-    conn.execute("CREATE TABLE t (a)")
-    conn.commit()
-    conn.close()  # a schema-version-0 file
-    with pytest.raises(ParticipantsError, match="needs upgrading to 1, which a read-only reader does not do"):
-        Registry(data, read_only=True)
-    assert sqlite3.connect(data / "registry.sqlite").execute("PRAGMA user_version").fetchone()[0] == 0
+def test_read_only_registry_does_not_migrate_an_old_one(registry, monkeypatch):
+    # a navstudy with a second migration meets this version-1 registry
+    monkeypatch.setattr(schema, "MIGRATIONS", [*schema.MIGRATIONS, ["CREATE TABLE extra (x INTEGER)"]])
+    monkeypatch.setattr(schema, "SCHEMA_VERSION", 2)
+    with pytest.raises(ParticipantsError, match="needs upgrading to 2, which a read-only reader does not do"):
+        Registry(registry.data_dir, read_only=True)
+    assert sqlite3.connect(registry.path).execute("PRAGMA user_version").fetchone()[0] == 1
+    assert Registry(registry.data_dir).schema_version() == 2  # a read-write open migrates
+    with registry.connect() as conn:
+        assert conn.execute("SELECT count(*) FROM extra").fetchone()[0] == 0
 
 
 def _as_unprivileged(fn):

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from participants_testkit import STUDY_FILE, run_cli
+from participants_testkit import STUDY_FILE, run_cli, write_study
 
 from participants.errors import StudyFileError
 from participants.study import load_study
@@ -29,9 +29,7 @@ def test_shipped_study_protocol(study):
 def write_variant(tmp_path: Path, old: str, new: str) -> Path:
     text = STUDY_FILE.read_text()
     assert old in text
-    path = tmp_path / "study.toml"
-    path.write_text(text.replace(old, new, 1))
-    return path
+    return write_study(tmp_path, text.replace(old, new, 1))
 
 
 BAD = [
