@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import html
 import json
 import re
 import shutil
@@ -11,7 +12,8 @@ import pandas as pd
 import pytest
 import studykit
 
-from analysis.report.build import SIMULATED_NOTICE, build_report
+from analysis.report.build import build_report
+from analysis.report.measures import SIMULATED_NOTICE
 from analysis.report.trial_table import NO_TRIALS
 from analysis.stats.summary import report_dict
 from experiment.app.cli import main as run_cli  # the command as a user runs it
@@ -165,7 +167,7 @@ def test_an_undefined_anova_is_reported_not_raised(tmp_path):
     assert "all 16 values of 'perceived_effectiveness' are equal" in pe["error"]
     text = res.html.read_text(encoding="utf-8")
     assert SIMULATED_NOTICE not in text and "<img" not in text and not res.figures
-    assert "Not computed: all 16 values of &#x27;perceived_effectiveness&#x27; are equal" in text
+    assert "Not computed: all 16 values of 'perceived_effectiveness' are equal" in html.unescape(text)
     assert results["preferences"]["power_grid"] == {"N": 0, "CG-N": 0, "CG-V": 0, "CG-H": 4}
     bad = [h for h in res.headlines if not h.ok]
     assert {h.metric for h in bad} == {"perceived_effectiveness"}
