@@ -40,15 +40,15 @@ interpolate the event time inside the step); everything else to a relative 1e-6.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from experiment.log import format as lf
+from experiment.protocol import SCENARIOS, Layout, PowerGridConfig, ProtocolError, parse_protocol, scenario_kind
 
 if TYPE_CHECKING:
     from experiment.log.recording import TrialLog
@@ -111,20 +111,12 @@ def log_data(log: TrialLog, topics: Iterable[str] | None = None) -> LogData:
     )
 
 
-POWER_GRID = "power_grid"
-MONITORING = "infrastructure_monitoring"
-#: Scenario names of the logs → the scenario kind ("power_grid" = #1, "monitoring" = #2).
-SCENARIO_KINDS: dict[str, str] = {
-    "power_grid": "power_grid",
-    "power-grid": "power_grid",
-    "infrastructure_monitoring": "monitoring",
-    "infrastructure-monitoring": "monitoring",
-    "monitoring": "monitoring",
-}
-#: The paper's time limits (Sec. V), used only when a log has no ``time_limit_s``.
-DEFAULT_TIME_LIMITS = {"power_grid": 90.0, "monitoring": 400.0}
-#: The paper's number of switches in #1, used when the protocol in the log lists none.
-DEFAULT_SWITCHES = 4
+POWER_GRID = SCENARIOS["power_grid"].name
+MONITORING = SCENARIOS["infrastructure_monitoring"].name
+#: The paper's time limits (Sec. V) by scenario kind, used only when a log has no ``time_limit_s``.
+DEFAULT_TIME_LIMITS = {s.kind: s.paper_time_limit_s for s in SCENARIOS.values()}
+#: The number of switches of the protocol default (the paper's 4), used when a log has no readable protocol.
+DEFAULT_SWITCHES = len(PowerGridConfig().switches)
 
 METRICS: tuple[str, ...] = (
     "completion_time_s",
@@ -139,119 +131,29 @@ METRICS: tuple[str, ...] = (
     "operator_effort",
 )
 
-def scenario_kind(name: str) -> str:
-    """``"power_grid"`` (#1), ``"monitoring"`` (#2) or ``"unknown"``."""
-    return SCENARIO_KINDS.get(str(name).strip().lower(), "unknown")
-
-
-
 # --------------------------------------------------------------------------------------------------
 # the scenario layout from the protocol text in the metadata
 
 
-@dataclass(frozen=True)
-class Layout:
-    """Switch positions and tile centres (arrays (K, 2) or None) and where they came from."""
-
-    switches: np.ndarray | None = None
-    tiles: np.ndarray | None = None
-    source: str = "none"
-
-
-_TILE_KEYS = ("tile_centres", "tile_centers", "centres", "centers", "tiles")
-_SWITCH_KEYS = ("switch_positions", "switches", "switch_centres", "switch_centers")
-
-
-def _pairs(value: Any) -> np.ndarray | None:
-    if not isinstance(value, list) or not value:
-        return None
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return None
-    if arr.ndim != 2 or arr.shape[1] != 2 or not np.all(np.isfinite(arr)):
-        return None
-    return arr
-
-
-def _grid(table: dict) -> np.ndarray | None:
-    """Tile centres of a table with nx, ny (and optionally x_range, y_range), as the scenario builds them:
-    nx × ny centres spanning the ranges inclusive, row-major with x fastest."""
-    try:
-        # navstudy's protocols say tiles_x / tiles_y; nx / ny are accepted too
-        nx = int(table["tiles_x"] if "tiles_x" in table else table["nx"])
-        ny = int(table["tiles_y"] if "tiles_y" in table else table["ny"])
-        xr = [float(v) for v in table.get("x_range", (-2.25, 2.25))]
-        yr = [float(v) for v in table.get("y_range", (-2.25, 2.25))]
-    except (KeyError, TypeError, ValueError):
-        return None
-    if nx < 1 or ny < 1 or nx * ny > 100_000 or len(xr) != 2 or len(yr) != 2:
-        return None
-    xs = np.linspace(xr[0], xr[1], nx) if nx > 1 else np.array([sum(xr) / 2])
-    ys = np.linspace(yr[0], yr[1], ny) if ny > 1 else np.array([sum(yr) / 2])
-    gx, gy = np.meshgrid(xs, ys)
-    return np.column_stack([gx.ravel(), gy.ravel()])
-
-
 def protocol_layout(toml_text: str, scenario: str = "") -> Layout:
-    """Switches and tiles from the protocol TOML of a log, read defensively.
+    """The switches and tiles of the protocol a trial ran under (its ``protocol_toml`` metadata).
 
-    Looks, in every table (the one whose name or path mentions the scenario or "tile"/"switch" first),
-    for a list of [x, y] pairs under a tile key (``tile_centres``, ``tiles``, …) or a switch key
-    (``switch_positions``, ``switches``, …), or a grid given as ``nx``, ``ny`` [, ``x_range``,
-    ``y_range``] in a table whose path mentions tiles or monitoring. Unparsable text gives an empty layout.
+    The text is parsed as a protocol (:func:`experiment.protocol.parse_protocol`) and the layout is its
+    scenario's section (:meth:`experiment.protocol.PowerGridConfig.layout`,
+    :meth:`experiment.protocol.MonitoringConfig.centres`) — the very geometry the trial loop used. No text
+    gives an empty layout; text that is not a valid protocol gives an empty layout whose ``source`` says
+    why. ``scenario`` (the metadata's) is only compared with the protocol's own.
     """
     if not toml_text or not toml_text.strip():
         return Layout()
     try:
-        doc = tomllib.loads(toml_text)
-    except (tomllib.TOMLDecodeError, TypeError):
-        return Layout(source="unreadable protocol_toml")
-    tables: list[tuple[str, dict]] = []
-
-    def walk(obj: Any, where: str) -> None:
-        if isinstance(obj, dict):
-            tables.append((where, obj))
-            for k, v in obj.items():
-                walk(v, f"{where}.{k}" if where else str(k))
-        elif isinstance(obj, list):
-            for i, v in enumerate(obj):
-                if isinstance(v, dict):
-                    walk(v, f"{where}[{i}]")
-
-    walk(doc, "")
-    scen = scenario.lower()
-
-    def rank(item: tuple[str, dict]) -> int:
-        where, table = item
-        name = str(table.get("name", "")).lower()
-        return 0 if (scen and (scen in where.lower() or scen == name)) else 1
-
-    tables.sort(key=rank)
-    tiles = switches = None
-    src = []
-
-    def first_pairs(where: str, table: dict, keys: tuple[str, ...], what: str) -> np.ndarray | None:
-        for k in keys:
-            arr = _pairs(table.get(k))
-            if arr is not None:
-                src.append(f"{what}: {where + '.' if where else ''}{k}")
-                return arr
-        return None
-
-    for where, table in tables:
-        if tiles is None:
-            tiles = first_pairs(where, table, _TILE_KEYS, "tiles")
-        if tiles is None and (("nx" in table and "ny" in table) or ("tiles_x" in table and "tiles_y" in table)):
-            low = where.lower()
-            if any(w in low for w in ("tile", "monitor", "grid")) or scenario_kind(scen) == "monitoring":
-                arr = _grid(table)
-                if arr is not None:
-                    tiles = arr
-                    src.append(f"tiles: {where or 'top level'} nx × ny grid")
-        if switches is None:
-            switches = first_pairs(where, table, _SWITCH_KEYS, "switches")
-    return Layout(switches=switches, tiles=tiles, source="; ".join(src) if src else "none")
+        protocol = parse_protocol(toml_text, "protocol_toml")
+    except ProtocolError as exc:
+        return Layout(source=f"no layout: {str(exc).splitlines()[0]}")
+    source = "protocol_toml"
+    if scenario and scenario_kind(scenario) != protocol.kind.kind:
+        source += f" (a {protocol.scenario} protocol; the metadata says {scenario!r})"
+    return protocol.task.layout(source)
 
 
 # --------------------------------------------------------------------------------------------------

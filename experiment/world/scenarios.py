@@ -26,65 +26,61 @@ and the event position is the point of the segment closest to the centre. ``disp
 *copies* (read-only arrays): a simulated operator with a reaction delay keeps old displays in a queue,
 and they must not change under it.
 
-Default parameters (protocol parameters; the paper gives the counts and limits but not the layout):
+The parameters (switches, order, radii; the tile grid) are the protocol's sections, validated there:
+:class:`experiment.protocol.PowerGridConfig` (``[power_grid]``) and
+:class:`experiment.protocol.MonitoringConfig` (``[infrastructure_monitoring]``) — the one definition of the
+switch and tile geometry, which the log's metrics and the analysis read from the protocol text of a trial
+file too. The time limit is the protocol's ``[protocol] time_limit_s`` (default: the paper's 90 s and 400 s).
 
-* #1: four switches at (1.5, 1.5), (−1.5, 1.5), (−1.5, −1.5), (1.5, −1.5), activated in that order;
-  activation radius 0.15 m; time limit 90 s (paper).
-* #2: 10 × 10 = 100 tiles (paper) with centres on a regular grid over [−2.25, 2.25]² (pitch 0.5 m);
-  visit radius 0.2 m; time limit 400 s (paper).
+:data:`SCENARIO_CLASSES` is the registry: scenario name → its names (:class:`experiment.protocol.ScenarioKind`),
+the model of its protocol section, its state (the rules) and its display. :func:`make_state` builds the
+state of a protocol; nothing needs to test which scenario it has.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar, Literal
 
 import numpy as np
 from numba import njit
+from pydantic import ValidationError
+
+from experiment.protocol import (
+    SCENARIOS,
+    MonitoringConfig,
+    PowerGridConfig,
+    ScenarioKind,
+    canonical_scenario,
+    describe_errors,
+    lookup_scenario,
+)
+
+if TYPE_CHECKING:
+    from experiment.protocol import Protocol
 
 __all__ = [
-    "SCENARIOS",
+    "SCENARIO_CLASSES",
     "MonitoringConfig",
     "MonitoringDisplay",
     "MonitoringState",
     "PowerGridConfig",
     "PowerGridDisplay",
     "PowerGridState",
+    "ScenarioClass",
     "ScenarioState",
     "TaskEvent",
     "canonical_scenario",
     "make_scenario",
+    "make_state",
+    "scenario_class",
     "segment_point_distance",
     "tile_grid",
 ]
 
 EventKind = Literal["switch_activated", "tile_visited"]
 Actor = Literal["real", "estimated"]
-
-#: Canonical scenario names and their accepted aliases.
-SCENARIOS: dict[str, tuple[str, ...]] = {
-    "power_grid": ("power_grid", "power-grid", "powergrid", "1", "#1", "switches", "point"),
-    "monitoring": (
-        "monitoring",
-        "infrastructure_monitoring",
-        "infrastructure-monitoring",
-        "2",
-        "#2",
-        "tiles",
-        "centroid",
-    ),
-}
-
-
-def canonical_scenario(name: str | int) -> str:
-    """Return ``"power_grid"`` or ``"monitoring"`` for any accepted alias; ``ValueError`` otherwise."""
-    key = str(name).strip().lower()
-    for canonical, aliases in SCENARIOS.items():
-        if key in aliases:
-            return canonical
-    known = ", ".join(f"{c!r} (aliases: {', '.join(a[1:])})" for c, a in SCENARIOS.items())
-    raise ValueError(f"unknown scenario {name!r}; expected one of {known}")
 
 
 # --------------------------------------------------------------------------------------------- geometry
@@ -122,21 +118,19 @@ def segment_point_distance(p0: np.ndarray, p1: np.ndarray, points: np.ndarray) -
 
 
 def tile_grid(
-    nx: int = 10,
-    ny: int = 10,
-    x_range: tuple[float, float] = (-2.25, 2.25),
-    y_range: tuple[float, float] = (-2.25, 2.25),
+    nx: int | None = None,
+    ny: int | None = None,
+    x_range: tuple[float, float] | None = None,
+    y_range: tuple[float, float] | None = None,
 ) -> np.ndarray:
-    """Tile centres, shape (nx·ny, 2): ``nx`` × ``ny`` centres spanning the given ranges inclusive.
+    """Tile centres, shape (nx·ny, 2): ``nx`` × ``ny`` centres spanning the given ranges inclusive; what is not
+    given takes the protocol's default (:class:`experiment.protocol.MonitoringConfig`: the paper's 10 × 10).
 
-    Row-major with x fastest: tile ``k`` is column ``k % nx``, row ``k // nx``.
+    Row-major with x fastest: tile ``k`` is column ``k % nx``, row ``k // nx``. ``ValueError`` (a pydantic
+    ``ValidationError``) for a grid the protocol would refuse.
     """
-    if nx < 1 or ny < 1:
-        raise ValueError(f"tile grid needs nx ≥ 1 and ny ≥ 1, got nx={nx}, ny={ny}")
-    xs = np.linspace(x_range[0], x_range[1], nx) if nx > 1 else np.array([0.5 * (x_range[0] + x_range[1])])
-    ys = np.linspace(y_range[0], y_range[1], ny) if ny > 1 else np.array([0.5 * (y_range[0] + y_range[1])])
-    gx, gy = np.meshgrid(xs, ys)
-    return np.column_stack([gx.ravel(), gy.ravel()])
+    given = {"tiles_x": nx, "tiles_y": ny, "x_range": x_range, "y_range": y_range}
+    return MonitoringConfig(**{k: v for k, v in given.items() if v is not None}).centres()
 
 
 def _xy(p: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -171,37 +165,6 @@ class TaskEvent:
 
 # ------------------------------------------------------------------------------------------ scenario #1
 
-DEFAULT_SWITCHES: tuple[tuple[float, float], ...] = ((1.5, 1.5), (-1.5, 1.5), (-1.5, -1.5), (1.5, -1.5))
-
-
-@dataclass(frozen=True)
-class PowerGridConfig:
-    """Scenario #1 parameters. ``order`` lists switch indices in activation order (default: as given)."""
-
-    switch_positions: tuple[tuple[float, float], ...] = DEFAULT_SWITCHES
-    order: tuple[int, ...] | None = None
-    activation_radius: float = 0.15
-    time_limit: float | None = 90.0
-
-    def __post_init__(self) -> None:
-        n = len(self.switch_positions)
-        if n < 1:
-            raise ValueError("power_grid.switch_positions: expected at least one (x, y) switch position")
-        for i, p in enumerate(self.switch_positions):
-            if len(p) != 2:
-                raise ValueError(f"power_grid.switch_positions[{i}]: expected (x, y), got {p!r}")
-        if self.order is not None and sorted(self.order) != list(range(n)):
-            raise ValueError(f"power_grid.order: expected a permutation of 0..{n - 1}, got {list(self.order)!r}")
-        if not self.activation_radius > 0:
-            raise ValueError(f"power_grid.activation_radius: expected > 0 m, got {self.activation_radius!r}")
-        if self.time_limit is not None and not self.time_limit > 0:
-            raise ValueError(f"power_grid.time_limit: expected > 0 s or None, got {self.time_limit!r}")
-
-    @property
-    def activation_order(self) -> tuple[int, ...]:
-        return tuple(range(len(self.switch_positions))) if self.order is None else tuple(self.order)
-
-
 @dataclass(frozen=True)
 class PowerGridDisplay:
     """What the participant sees in #1: all switches, which are on (green), and the next one (red)."""
@@ -212,14 +175,26 @@ class PowerGridDisplay:
     next_position: np.ndarray | None  # (2,)
 
 
+def _time_limit(value: float | None) -> float | None:
+    if value is not None and not value > 0:
+        raise ValueError(f"time_limit: expected > 0 s or None, got {value!r}")
+    return None if value is None else float(value)
+
+
 class PowerGridState:
-    """Rules of scenario #1 for one trial. Feed it every step with :meth:`step`."""
+    """Rules of scenario #1 for one trial (``config``: the protocol's ``[power_grid]``; ``time_limit``: its
+    ``[protocol] time_limit_s``, None for none). Feed it every step with :meth:`step`."""
 
-    scenario = "power_grid"
+    info: ClassVar[ScenarioKind] = SCENARIOS["power_grid"]
+    scenario: ClassVar[str] = info.kind
+    #: The participant cannot end #1: the last switch or the time limit does.
+    operator_may_end: ClassVar[bool] = False
 
-    def __init__(self, config: PowerGridConfig | None = None) -> None:
+    def __init__(self, config: PowerGridConfig | None = None,
+                 time_limit: float | None = info.paper_time_limit_s) -> None:
         self.config = config or PowerGridConfig()
-        self.positions = _readonly(np.asarray(self.config.switch_positions, dtype=float))
+        self.time_limit = _time_limit(time_limit)
+        self.positions = self.config.switch_positions
         self.order = self.config.activation_order
         self.radius = float(self.config.activation_radius)
         self.reset()
@@ -248,7 +223,7 @@ class PowerGridState:
 
     @property
     def timed_out(self) -> bool:
-        lim = self.config.time_limit
+        lim = self.time_limit
         return lim is not None and self._t_last is not None and self._t_last >= lim and not self.completed
 
     @property
@@ -327,14 +302,24 @@ class PowerGridState:
             self.missed_pass_times.append(t)
         self._pass_switch = None
 
+    def end(self, t: float) -> None:
+        """The participant cannot end #1 (:attr:`operator_may_end` is False): nothing happens."""
+
     def finish(self) -> None:
         """Close an estimated pass still open at the end of the trial (call once, at the end)."""
         if self._est_inside is not None and self._t_last is not None:
             self._close_pass(self._t_last)
             self._est_inside = None
 
+    def outcome(self) -> dict[str, int]:
+        """The scenario's entries of the trial outcome (``/trial/outcome``)."""
+        return {
+            "switches_activated": int(self.activated.sum()),
+            "estimated_passes_without_activation": int(self.estimated_passes_without_activation),
+        }
+
     def summary(self) -> dict:
-        lim = self.config.time_limit
+        lim = self.time_limit
         ct = self.completion_time
         if ct is not None and lim:
             norm = ct / lim
@@ -359,37 +344,6 @@ class PowerGridState:
 
 
 @dataclass(frozen=True)
-class MonitoringConfig:
-    """Scenario #2 parameters: a grid of ``nx`` × ``ny`` tile centres over the ranges, or explicit centres."""
-
-    nx: int = 10
-    ny: int = 10
-    x_range: tuple[float, float] = (-2.25, 2.25)
-    y_range: tuple[float, float] = (-2.25, 2.25)
-    visit_radius: float = 0.2
-    time_limit: float | None = 400.0
-    tile_centres: tuple[tuple[float, float], ...] | None = field(default=None)
-
-    def __post_init__(self) -> None:
-        if self.tile_centres is None and (self.nx < 1 or self.ny < 1):
-            raise ValueError(f"monitoring.nx/ny: expected ≥ 1, got nx={self.nx!r}, ny={self.ny!r}")
-        if self.tile_centres is not None and len(self.tile_centres) < 1:
-            raise ValueError("monitoring.tile_centres: expected at least one (x, y) centre")
-        if not self.visit_radius > 0:
-            raise ValueError(f"monitoring.visit_radius: expected > 0 m, got {self.visit_radius!r}")
-        if self.time_limit is not None and not self.time_limit > 0:
-            raise ValueError(f"monitoring.time_limit: expected > 0 s or None, got {self.time_limit!r}")
-
-    def centres(self) -> np.ndarray:
-        if self.tile_centres is not None:
-            c = np.asarray(self.tile_centres, dtype=float)
-            if c.ndim != 2 or c.shape[1] != 2:
-                raise ValueError(f"monitoring.tile_centres: expected a list of (x, y), got shape {c.shape}")
-            return c
-        return tile_grid(self.nx, self.ny, self.x_range, self.y_range)
-
-
-@dataclass(frozen=True)
 class MonitoringDisplay:
     """What the participant sees in #2: the tiles, and those visited by the *estimated* robot."""
 
@@ -398,13 +352,19 @@ class MonitoringDisplay:
 
 
 class MonitoringState:
-    """Rules of scenario #2 for one trial."""
+    """Rules of scenario #2 for one trial (``config``: the protocol's ``[infrastructure_monitoring]``;
+    ``time_limit``: its ``[protocol] time_limit_s``, None for none)."""
 
-    scenario = "monitoring"
+    info: ClassVar[ScenarioKind] = SCENARIOS["infrastructure_monitoring"]
+    scenario: ClassVar[str] = info.kind
+    #: The participant ends #2 (or the time limit does).
+    operator_may_end: ClassVar[bool] = True
 
-    def __init__(self, config: MonitoringConfig | None = None) -> None:
+    def __init__(self, config: MonitoringConfig | None = None,
+                 time_limit: float | None = info.paper_time_limit_s) -> None:
         self.config = config or MonitoringConfig()
-        self.tile_centres = _readonly(self.config.centres())
+        self.time_limit = _time_limit(time_limit)
+        self.tile_centres = self.config.centres()
         self.radius = float(self.config.visit_radius)
         self.reset()
 
@@ -425,6 +385,11 @@ class MonitoringState:
     @property
     def done(self) -> bool:
         return self.ended_by is not None
+
+    @property
+    def completed(self) -> bool:
+        """#2 is never completed by the task itself: the participant (:meth:`end`) or the time limit ends it."""
+        return False
 
     def end(self, t: float) -> None:
         """The participant ends the trial (no effect if it has already ended)."""
@@ -483,7 +448,7 @@ class MonitoringState:
         events += self._visit(
             "estimated", _xy(est_prev), _xy(est_now), self.visited_estimated, self.visit_time_estimated, t0, t
         )
-        lim = self.config.time_limit
+        lim = self.time_limit
         if lim is not None and t >= lim and self.ended_by is None:
             self.ended_by = "time_limit"
             self.end_time = t
@@ -492,10 +457,15 @@ class MonitoringState:
     def finish(self) -> None:
         """Nothing to close in #2 (kept for a uniform interface)."""
 
+    def outcome(self) -> dict[str, int]:
+        """The scenario's entries of the trial outcome (``/trial/outcome``)."""
+        real, est = int(self.visited_real.sum()), int(self.visited_estimated.sum())
+        return {"tiles_real": real, "tiles_estimated": est, "tile_difference": est - real}
+
     def summary(self) -> dict:
         real = int(self.visited_real.sum())
         est = int(self.visited_estimated.sum())
-        lim = self.config.time_limit
+        lim = self.time_limit
         end = self.end_time if self.end_time is not None else self._t_last
         return {
             "scenario": self.scenario,
@@ -516,27 +486,50 @@ class MonitoringState:
 ScenarioState = PowerGridState | MonitoringState
 
 
-def make_scenario(name: str | int, **params) -> ScenarioState:
-    """Build a scenario state by name (any alias of ``"power_grid"`` / ``"monitoring"``) and parameters.
+# ------------------------------------------------------------------------------------------ the registry
 
-    ``params`` are the fields of :class:`PowerGridConfig` or :class:`MonitoringConfig`; an unknown field
-    raises ``ValueError`` naming it and the fields there are.
+
+@dataclass(frozen=True)
+class ScenarioClass:
+    """One scenario: its names and facts (``info``: the protocol's table), the model of its protocol section
+    (``config``), its rules (``state``) and what the participant sees (``display``)."""
+
+    info: ScenarioKind
+    state: type[PowerGridState] | type[MonitoringState]
+    display: type[PowerGridDisplay] | type[MonitoringDisplay]
+
+    @property
+    def config(self) -> type[PowerGridConfig] | type[MonitoringConfig]:
+        return self.info.config
+
+
+#: Scenario name (as in protocols and logs) → its classes.
+SCENARIO_CLASSES: dict[str, ScenarioClass] = {
+    c.info.name: c
+    for c in (ScenarioClass(PowerGridState.info, PowerGridState, PowerGridDisplay),
+              ScenarioClass(MonitoringState.info, MonitoringState, MonitoringDisplay))
+}
+
+
+def scenario_class(name: str | int) -> ScenarioClass:
+    """The classes of a scenario by any accepted name or alias (``ValueError`` listing them otherwise)."""
+    return SCENARIO_CLASSES[lookup_scenario(name).name]
+
+
+def make_state(protocol: Protocol) -> ScenarioState:
+    """The rules of a protocol's scenario for one trial: its section and its time limit."""
+    return scenario_class(protocol.scenario).state(protocol.task, protocol.time_limit)
+
+
+def make_scenario(name: str | int, time_limit: float | None | Literal["paper"] = "paper", **params) -> ScenarioState:
+    """A scenario's state by name (any alias) with the keys of its protocol section as ``params``
+    (:class:`PowerGridConfig`: ``switches``, ``order``, ``activation_radius``; :class:`MonitoringConfig`:
+    ``tiles_x``, ``tiles_y``, ``x_range``, ``y_range``, ``tile_centres``, ``visit_radius``) and a time limit
+    (default: the paper's). A bad or unknown key raises ``ValueError`` naming it and what was expected.
     """
-    canonical = canonical_scenario(name)
-    cls, state = (PowerGridConfig, PowerGridState) if canonical == "power_grid" else (MonitoringConfig, MonitoringState)
-    known = set(cls.__dataclass_fields__)
-    unknown = sorted(set(params) - known)
-    if unknown:
-        raise ValueError(
-            f"{canonical}: unknown parameter(s) {', '.join(unknown)}; expected some of {', '.join(sorted(known))}"
-        )
-    for key in ("switch_positions", "tile_centres"):
-        if key in params and params[key] is not None:
-            params[key] = tuple(tuple(float(v) for v in p) for p in params[key])
-    for key in ("order",):
-        if key in params and params[key] is not None:
-            params[key] = tuple(int(v) for v in params[key])
-    for key in ("x_range", "y_range"):
-        if key in params:
-            params[key] = tuple(float(v) for v in params[key])
-    return state(cls(**params))
+    cls = scenario_class(name)
+    try:
+        config = cls.config.model_validate(params)
+    except ValidationError as exc:
+        raise ValueError(f"{cls.info.name}: " + "; ".join(describe_errors(exc, cls.config))) from None
+    return cls.state(config, cls.info.paper_time_limit_s if time_limit == "paper" else time_limit)
