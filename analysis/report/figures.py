@@ -28,7 +28,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from scipy import stats
 
-from analysis.report.trial_table import TrialSeries, condition_order, infer_tile_grid
+from analysis.report.trial_table import TrialSeries, condition_order
 from analysis.stats import apa
 
 CONDITION_COLORS: dict[str, str] = {"N": "#7a7a7a", "CG-N": "#0072B2", "CG-V": "#E69F00", "CG-H": "#009E73"}
@@ -130,11 +130,31 @@ def metric_figure(
     ax = fig.add_subplot()
     ax.tick_params(labelsize=9)
     xs = np.arange(len(levels))
+    _draw_values(ax, xs, wide, levels)
+    _draw_means(ax, xs, desc, levels)
+    ax.set_xticks(xs, levels)
+    ax.set_xlim(-0.5, len(levels) - 0.5)
+    ax.set_ylabel(ylabel, fontsize=9)
+    ax.set_title(title, fontsize=10)
+    ax.grid(axis="y", color="#dddddd", lw=0.6)
+    ax.set_axisbelow(True)
+    for side in ("top", "right"):
+        ax.spines[side].set_visible(False)
+    _draw_brackets(ax, xs, wide, desc, levels, _significant_pairs(report, levels, alpha))
+    return fig
+
+
+def _draw_values(ax, xs: np.ndarray, wide: pd.DataFrame, levels: Sequence[str]) -> None:
+    """The participants' values, faint and jittered to the right of each condition's mean."""
     rng = np.random.default_rng(0)
     for i, lvl in enumerate(levels):
         vals = wide[lvl].to_numpy(dtype=float)
         jitter = rng.uniform(-0.12, 0.12, vals.size)
         ax.scatter(xs[i] + 0.22 + jitter * 0.5, vals, s=10, color=color_of(lvl, levels), alpha=0.35, lw=0, zorder=2)
+
+
+def _draw_means(ax, xs: np.ndarray, desc: Sequence[Mapping], levels: Sequence[str]) -> None:
+    """Each condition's mean and its 95 % interval."""
     for i, d in enumerate(desc):
         lo, hi = d["ci95"]
         mean = d["mean"]
@@ -144,27 +164,25 @@ def metric_figure(
         if lo is not None and hi is not None and np.isfinite([lo, hi]).all():
             ax.errorbar(xs[i], mean, yerr=[[mean - lo], [hi - mean]], fmt="none", ecolor=c, elinewidth=1.6, capsize=5)
         ax.plot(xs[i], mean, "o", color=c, ms=7, zorder=3)
-    ax.set_xticks(xs, levels)
-    ax.set_xlim(-0.5, len(levels) - 0.5)
-    ax.set_ylabel(ylabel, fontsize=9)
-    ax.set_title(title, fontsize=10)
-    ax.grid(axis="y", color="#dddddd", lw=0.6)
-    ax.set_axisbelow(True)
-    for side in ("top", "right"):
-        ax.spines[side].set_visible(False)
 
-    # brackets for the significant pairs, shortest spans lowest
-    tops = [max((v for v in (d["ci95"][1], d["mean"]) if v is not None), default=np.nan) for d in desc]
-    data_top = np.nanmax(np.r_[wide.to_numpy(dtype=float).ravel(), tops]) if wide.size else np.nanmax(tops)
-    data_bot = np.nanmin(np.r_[wide.to_numpy(dtype=float).ravel(), [d["ci95"][0] or np.nan for d in desc]])
-    span = (data_top - data_bot) if np.isfinite(data_top - data_bot) and data_top > data_bot else 1.0
+
+def _significant_pairs(report: Mapping | None, levels: Sequence[str], alpha: float) -> list[tuple]:
+    """(span, i, j, p) of the post hoc pairs with Bonferroni p < alpha, shortest spans first."""
     pairs = []
     for r in (report or {}).get("posthoc", []):
         p = r.get("p_bonf")
         if p is not None and p < alpha and r["a"] in levels and r["b"] in levels:
             i, j = sorted((levels.index(r["a"]), levels.index(r["b"])))
             pairs.append((j - i, i, j, p))
-    pairs.sort()
+    return sorted(pairs)
+
+
+def _draw_brackets(ax, xs, wide: pd.DataFrame, desc: Sequence[Mapping], levels: Sequence[str], pairs) -> None:
+    """A bracket with its p value above the data for each significant pair, shortest spans lowest."""
+    tops = [max((v for v in (d["ci95"][1], d["mean"]) if v is not None), default=np.nan) for d in desc]
+    data_top = np.nanmax(np.r_[wide.to_numpy(dtype=float).ravel(), tops]) if wide.size else np.nanmax(tops)
+    data_bot = np.nanmin(np.r_[wide.to_numpy(dtype=float).ravel(), [d["ci95"][0] or np.nan for d in desc]])
+    span = (data_top - data_bot) if np.isfinite(data_top - data_bot) and data_top > data_bot else 1.0
     step = 0.11 * span
     level_top = [data_top] * len(levels)
     for _, i, j, p in pairs:
@@ -184,7 +202,6 @@ def metric_figure(
         ax.spines["left"].set_bounds(bottom, axis_top)
         top = ax.get_ylim()[1]
         ax.yaxis.label.set_y(0.5 * (axis_top - bottom) / (top - bottom))  # centred on the data part
-    return fig
 
 
 def moving_mean(t: np.ndarray, x: np.ndarray, window_s: float) -> np.ndarray:
@@ -260,20 +277,13 @@ def tile_states(series: TrialSeries, n_tiles: int) -> np.ndarray:
 
 
 def tile_centres_of(series: Mapping[str, TrialSeries]) -> tuple[np.ndarray | None, str]:
-    """The tile centres (from the protocol in the logs, else inferred from the events) and their source."""
+    """The tile centres of the protocol in the logs (:func:`experiment.log.metrics.protocol_layout`, the
+    geometry the trials ran with) and their source: ``"protocol_toml"``, or ``"none"`` when no log has them
+    (the figure then draws the visit positions)."""
     for s in series.values():
         if s.layout.tiles is not None:
             return s.layout.tiles, "protocol_toml"
-    idx, xs, ys = [], [], []
-    for s in series.values():
-        m = s.events.mask("tile_visited")
-        idx.append(s.events.index[m])
-        xs.append(s.events.x[m])
-        ys.append(s.events.y[m])
-    if not idx:
-        return None, "none"
-    centres = infer_tile_grid(np.concatenate(idx), np.concatenate(xs), np.concatenate(ys))
-    return (centres, "inferred from the tile_visited events") if centres is not None else (None, "none")
+    return None, "none"
 
 
 def tiles_figure(series: Mapping[str, TrialSeries], *, title: str) -> tuple[Figure, str]:
@@ -288,61 +298,74 @@ def tiles_figure(series: Mapping[str, TrialSeries], *, title: str) -> tuple[Figu
     ncols = max(1, len(order))
     fig = Figure(figsize=(2.45 * ncols + 0.3, 5.6), layout="constrained")
     axes = fig.subplots(2, ncols, squeeze=False, sharex=True, sharey=True)
-    if centres is not None and len(centres) > 1:
-        d = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
-        np.fill_diagonal(d, np.inf)
-        pitch = float(np.min(d))
-    else:
-        pitch = 0.5
-    size = 0.88 * pitch
+    pitch = _pitch(centres)
+    for k, c in enumerate(order):
+        _tile_column(axes[0][k], axes[1][k], series[c], centres, 0.88 * pitch)
+        for ax in (axes[0][k], axes[1][k]):
+            for spine in ax.spines.values():
+                spine.set_edgecolor(color_of(c, order))
+                spine.set_linewidth(2.0)
+        axes[0][k].set_title(f"{c}\n{_visit_counts(series[c])}", fontsize=8.5)
     pts = [p for s in series.values() for p in (s.truth_xy, s.estimate_xy) if len(p)]
     if centres is not None:
         pts.append(centres)
     allp = np.concatenate(pts) if pts else np.zeros((1, 2))
     lo, hi = allp.min(axis=0) - pitch * 0.6, allp.max(axis=0) + pitch * 0.6
-
-    def grid(ax, facecolors, edgecolors) -> None:
-        squares = [Rectangle((x - size / 2, y - size / 2), size, size) for x, y in centres]
-        ax.add_collection(
-            PatchCollection(squares, facecolors=facecolors, edgecolors=edgecolors, linewidths=0.4, zorder=1)
-        )
-
-    for k, c in enumerate(order):
-        top, bottom = axes[0][k], axes[1][k]
-        s = series[c]
-        if centres is not None:
-            states = tile_states(s, len(centres))
-            grid(top, [TILE_COLORS[st] for st in states], ["#c8c8c8" if st == "neither" else "none" for st in states])
-            grid(bottom, "none", "#d0d0d0")
-        else:  # no grid known: the visit positions themselves
-            for who, marker in (("real", "s"), ("estimated", "x")):
-                m = s.events.mask("tile_visited", who)
-                top.scatter(s.events.x[m], s.events.y[m], marker=marker, s=12, color=TILE_COLORS[who], zorder=2)
-        bottom.plot(*s.truth_xy.T, color="black", lw=0.5, alpha=0.7, zorder=3)
-        bottom.plot(*s.estimate_xy.T, color=ESTIMATE_COLOR, lw=0.5, alpha=0.7, zorder=3)
-        ev = s.events
-        n_real = np.unique(ev.index[ev.mask("tile_visited", "real")]).size
-        n_est = np.unique(ev.index[ev.mask("tile_visited", "estimated")]).size
-        top.set_title(f"{c}\nreal {n_real}, estimated {n_est} (Δ = {n_est - n_real:+d})", fontsize=8.5)
-        for ax in (top, bottom):
-            for spine in ax.spines.values():
-                spine.set_edgecolor(color_of(c, order))
-                spine.set_linewidth(2.0)
-            ax.set_aspect("equal")
-            ax.tick_params(labelsize=7)
-        bottom.set_xlabel("x (m)", fontsize=7.5)
     axes[0][0].set_xlim(lo[0], hi[0])
     axes[0][0].set_ylim(lo[1], hi[1])
     axes[0][0].set_ylabel("tiles\ny (m)", fontsize=7.5)
     axes[1][0].set_ylabel("trajectories\ny (m)", fontsize=7.5)
+    fig.legend(handles=_tiles_legend(), loc="outside lower center", ncols=3, fontsize=7.5, frameon=False)
+    fig.suptitle(title, fontsize=10)
+    return fig, source
+
+
+def _pitch(centres: np.ndarray | None) -> float:
+    """The smallest distance between two tile centres (0.5 m when unknown)."""
+    if centres is None or len(centres) < 2:
+        return 0.5
+    d = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    return float(np.min(d))
+
+
+def _squares(ax, centres: np.ndarray, size: float, facecolors, edgecolors) -> None:
+    squares = [Rectangle((x - size / 2, y - size / 2), size, size) for x, y in centres]
+    ax.add_collection(PatchCollection(squares, facecolors=facecolors, edgecolors=edgecolors, linewidths=0.4, zorder=1))
+
+
+def _tile_column(top, bottom, s: TrialSeries, centres: np.ndarray | None, size: float) -> None:
+    """One condition: the tiles by who visited them (top) and both trajectories over the grid (bottom)."""
+    if centres is not None:
+        states = tile_states(s, len(centres))
+        edges = ["#c8c8c8" if st == "neither" else "none" for st in states]
+        _squares(top, centres, size, [TILE_COLORS[st] for st in states], edges)
+        _squares(bottom, centres, size, "none", "#d0d0d0")
+    else:  # no grid known: the visit positions themselves
+        for who, marker in (("real", "s"), ("estimated", "x")):
+            m = s.events.mask("tile_visited", who)
+            top.scatter(s.events.x[m], s.events.y[m], marker=marker, s=12, color=TILE_COLORS[who], zorder=2)
+    bottom.plot(*s.truth_xy.T, color="black", lw=0.5, alpha=0.7, zorder=3)
+    bottom.plot(*s.estimate_xy.T, color=ESTIMATE_COLOR, lw=0.5, alpha=0.7, zorder=3)
+    for ax in (top, bottom):
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=7)
+    bottom.set_xlabel("x (m)", fontsize=7.5)
+
+
+def _visit_counts(s: TrialSeries) -> str:
+    ev = s.events
+    n_real = np.unique(ev.index[ev.mask("tile_visited", "real")]).size
+    n_est = np.unique(ev.index[ev.mask("tile_visited", "estimated")]).size
+    return f"real {n_real}, estimated {n_est} (Δ = {n_est - n_real:+d})"
+
+
+def _tiles_legend() -> list:
     handles = [Patch(facecolor=TILE_COLORS[k], edgecolor="#c8c8c8", label=TILE_LABELS[k]) for k in TILE_COLORS]
-    handles += [
+    return handles + [
         Line2D([], [], color="black", lw=1.2, label="real trajectory"),
         Line2D([], [], color=ESTIMATE_COLOR, lw=1.2, label="estimated trajectory (what the participant saw)"),
     ]
-    fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=7.5, frameon=False)
-    fig.suptitle(title, fontsize=10)
-    return fig, source
 
 
 def preferences_figure(counts: Mapping[str, Mapping[str, int]], titles: Mapping[str, str] | None = None) -> Figure:

@@ -367,4 +367,3 @@ def _dropped(results: StudyResults) -> list[str]:
         for m, rep in per.items()
         for subject in rep.get("dropped_subjects", [])
     ]
-

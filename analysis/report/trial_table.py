@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.errors import AnalysisError
-from analysis.logread import read_log
+from experiment.log.reader import read_log
 from analysis.stats.tables import PAPER_LEVELS
 from experiment.log import format as lf
 from experiment.log.metrics import (
@@ -80,43 +80,6 @@ def condition_order(conditions: Iterable[str]) -> list[str]:
 def scenario_order(scenarios: Iterable[str]) -> list[str]:
     present = set(scenarios)
     return [s for s in SCENARIO_ORDER if s in present] + sorted(present - set(SCENARIO_ORDER))
-
-
-
-def infer_tile_grid(index: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray | None:
-    """Tile centres inferred from ``tile_visited`` events (tile index and the event position).
-
-    The tiles are assumed on a row-major grid with x fastest (as the scenario builds them): for each
-    candidate row length nx the centres x0 + (k mod nx)·px, y0 + (k div nx)·py are fitted by least
-    squares; the best fit is kept if its RMS residual is below a third of the pitch. Otherwise None.
-    """
-    index = np.asarray(index, dtype=int)
-    if index.size < 3 or np.unique(index).size < 3:
-        return None
-    n_tiles = int(index.max()) + 1
-    best: tuple[float, np.ndarray] | None = None
-    for nx in range(2, min(n_tiles, 200) + 1):
-        col, row = index % nx, index // nx
-        if np.ptp(col) == 0 or np.ptp(row) == 0:
-            continue
-        ax = np.column_stack([np.ones_like(col, dtype=float), col])
-        ay = np.column_stack([np.ones_like(row, dtype=float), row])
-        cx, *_ = np.linalg.lstsq(ax, x, rcond=None)
-        cy, *_ = np.linalg.lstsq(ay, y, rcond=None)
-        rms = float(np.sqrt(np.mean((ax @ cx - x) ** 2 + (ay @ cy - y) ** 2)))
-        pitch = min(abs(cx[1]), abs(cy[1]))
-        if pitch <= 0:
-            continue
-        score = rms / pitch
-        if best is None or score < best[0] - 1e-9:
-            ny = -(-n_tiles // nx)
-            k = np.arange(nx * ny)
-            centres = np.column_stack([cx[0] + (k % nx) * cx[1], cy[0] + (k // nx) * cy[1]])
-            best = (score, centres)
-    if best is None or best[0] > 1 / 3:
-        return None
-    return best[1]
-
 
 
 # --------------------------------------------------------------------------------------------------
@@ -268,78 +231,83 @@ def read_trials(data_dir: str | Path, *, workers: int | None = None, require: bo
     data_dir = check_data_dir(data_dir)
     t0 = time.perf_counter()
     finished, partial = trial_files(data_dir)
+    reg = _usable_registry(data_dir)
+    problems = [_partial_problem(data_dir, p, reg) for p in partial]
+    candidates = _candidates(data_dir, _read_all([str(p) for p in finished], workers), problems, reg)
+    rows = _select(candidates, problems, reg)
+    if reg is not None:
+        problems += _registry_problems(data_dir, reg, rows, problems)
+    df = _frame(rows)
+    problems.sort(key=lambda p: (not p.excluded, p.file))
+    table = TrialTable(data_dir, df, problems, files_read=len(finished), seconds=time.perf_counter() - t0, registry=reg)
+    if require and df.empty:
+        kinds = sorted({p.kind for p in problems if p.excluded})
+        extra = f"; found only: {', '.join(kinds)} files" if kinds else ""
+        raise AnalysisError(NO_TRIALS.format(path=data_dir, extra=extra))
+    return table
+
+
+def _usable_registry(data_dir: Path) -> RegistryInfo | None:
+    """:func:`registry_info`, or :class:`AnalysisError` when a registry is there but cannot be read."""
     reg = registry_info(data_dir)
-    problems: list[TrialProblem] = []
     if reg is not None and reg.error:
         # without the registry, withdrawn participants and aborted attempts would silently be analysed
         raise AnalysisError(
             f"{reg.error}. The analysis needs the registry to leave out withdrawn participants and aborted "
             "attempts: restore it, or move it out of the data folder to analyse the trial files alone"
         )
+    return reg
 
-    def rel(p: Path) -> str:
-        return p.relative_to(data_dir).as_posix()
 
-    for p in partial:
-        ident = _identity(PurePosixPath(rel(p)))
-        status = reg.attempts.get(rel(p)[: -len(".partial")]) if reg is not None else None
-        said = ""
-        if status is not None:
-            said = f"; the registry records the attempt as {status[0]}" + (f" ({status[1]})" if status[1] else "")
-        problems.append(
-            TrialProblem(
-                rel(p),
-                "partial",
-                f"the trial did not finish (.partial file of an aborted attempt){said}: not analysed",
-                participant=ident.get("participant", ""),
-                scenario=ident.get("scenario", ""),
-                condition=ident.get("condition", ""),
-                attempt=ident.get("attempt"),
-            )
-        )
+def _rel(data_dir: Path, p: Path) -> str:
+    return p.relative_to(data_dir).as_posix()
+
+
+def _partial_problem(data_dir: Path, p: Path, reg: RegistryInfo | None) -> TrialProblem:
+    """A ``.partial`` file: an attempt that did not finish (with what the registry says of it)."""
+    rel = _rel(data_dir, p)
+    ident = _identity(PurePosixPath(rel))
+    status = reg.attempts.get(rel[: -len(".partial")]) if reg is not None else None
+    said = ""
+    if status is not None:
+        said = f"; the registry records the attempt as {status[0]}" + (f" ({status[1]})" if status[1] else "")
+    return TrialProblem(
+        rel,
+        "partial",
+        f"the trial did not finish (.partial file of an aborted attempt){said}: not analysed",
+        participant=ident.get("participant", ""),
+        scenario=ident.get("scenario", ""),
+        condition=ident.get("condition", ""),
+        attempt=ident.get("attempt"),
+    )
+
+
+def _read_all(paths: list[str], workers: int | None) -> list[tuple[str, dict | None, str]]:
+    """:func:`_read_one` of every path, in parallel processes from :data:`PARALLEL_FROM` files on."""
     if workers is None:
-        workers = min(os.cpu_count() or 1, 8) if len(finished) >= PARALLEL_FROM else 1
-    paths = [str(p) for p in finished]
-    results = None
+        workers = min(os.cpu_count() or 1, 8) if len(paths) >= PARALLEL_FROM else 1
     if workers > 1 and len(paths) > 1:
         try:
             with ProcessPoolExecutor(max_workers=workers) as pool:
-                results = list(pool.map(_read_one, paths, chunksize=max(1, len(paths) // (4 * workers))))
+                return list(pool.map(_read_one, paths, chunksize=max(1, len(paths) // (4 * workers))))
         except (OSError, BrokenProcessPool):  # no processes here (sandbox, no /dev/shm): read in this one
-            results = None
-    if results is None:
-        results = [_read_one(p) for p in paths]
+            pass
+    return [_read_one(p) for p in paths]
 
+
+def _candidates(
+    data_dir: Path, results: list[tuple[str, dict | None, str]], problems: list[TrialProblem], reg: RegistryInfo | None
+) -> list[dict[str, Any]]:
+    """The rows of the files that can be analysed; every other file becomes a problem (appended)."""
     candidates: list[dict[str, Any]] = []
     for path, res, err in results:
-        r = rel(Path(path))
+        r = _rel(data_dir, Path(path))
         ident = _identity(PurePosixPath(r))
-        who = {k: ident.get(k, "") for k in ("participant", "scenario", "condition")}
-        if res is None:
-            problems.append(TrialProblem(r, "unreadable", err, attempt=ident.get("attempt"), **who))
+        problem = _unusable(r, ident, res, err)
+        if problem is not None:
+            problems.append(problem)
             continue
-        md = res["metadata"]
-        if not res["complete"] or res["salvaged"]:
-            what = "; ".join(res["log_notes"]) or "the file is incomplete"
-            problems.append(TrialProblem(r, "salvaged", f"not analysed: {what}", attempt=ident.get("attempt"), **who))
-            continue
-        if not md:
-            problems.append(TrialProblem(r, "metadata", f"no {lf.METADATA_NAME} metadata: not analysed", **who))
-            continue
-        if md.get("counterfactual_of"):
-            problems.append(
-                TrialProblem(
-                    r,
-                    "counterfactual",
-                    f"a counterfactual re-run of {md['counterfactual_of'][:12]}…: not part of the study",
-                    **who,
-                )
-            )
-            continue
-        if err:
-            problems.append(TrialProblem(r, "unreadable", err, **who))
-            continue
-        row = _row(r, ident, md, res, reg)
+        row = _row(r, ident, res["metadata"], res, reg)
         mismatch = [
             f"{k} {ident[k]!r} in the path but {row[k]!r} in the metadata"
             for k in ("participant", "scenario", "condition", "attempt")
@@ -348,10 +316,36 @@ def read_trials(data_dir: str | Path, *, workers: int | None = None, require: bo
         if mismatch:
             row["_notes"].append("; ".join(mismatch) + " (the metadata is used)")
         candidates.append(row)
+    return candidates
 
-    rows = _select(candidates, problems, reg)
-    if reg is not None and not reg.error and not reg.attempts and rows:
-        problems.append(
+
+def _unusable(r: str, ident: dict[str, Any], res: dict | None, err: str) -> TrialProblem | None:
+    """Why a file read by :func:`_read_one` is not analysed (None: it is)."""
+    who = {k: ident.get(k, "") for k in ("participant", "scenario", "condition")}
+    if res is None:
+        return TrialProblem(r, "unreadable", err, attempt=ident.get("attempt"), **who)
+    md = res["metadata"]
+    if not res["complete"] or res["salvaged"]:
+        what = "; ".join(res["log_notes"]) or "the file is incomplete"
+        return TrialProblem(r, "salvaged", f"not analysed: {what}", attempt=ident.get("attempt"), **who)
+    if not md:
+        return TrialProblem(r, "metadata", f"no {lf.METADATA_NAME} metadata: not analysed", **who)
+    if md.get("counterfactual_of"):
+        what = f"a counterfactual re-run of {md['counterfactual_of'][:12]}…: not part of the study"
+        return TrialProblem(r, "counterfactual", what, **who)
+    if err:
+        return TrialProblem(r, "unreadable", err, **who)
+    return None
+
+
+def _registry_problems(
+    data_dir: Path, reg: RegistryInfo, rows: list[dict], problems: list[TrialProblem]
+) -> list[TrialProblem]:
+    """What the registry says beyond the files: no attempts at all, aborted attempts without a file,
+    complete attempts whose file is missing."""
+    out = []
+    if not reg.error and not reg.attempts and rows:
+        out.append(
             TrialProblem(
                 "registry.sqlite",
                 "registry",
@@ -359,16 +353,22 @@ def read_trials(data_dir: str | Path, *, workers: int | None = None, require: bo
                 excluded=False,
             )
         )
-    if reg is not None:
-        analysed = {r["file"] for r in rows}
-        for a in reg.aborted:  # aborted attempts without any file
-            if a.file not in analysed and not any(p.file.startswith(a.file) for p in problems):
-                problems.append(a)
-        for path, (status, _note) in reg.attempts.items():
-            if status == "complete" and not (data_dir / path).exists():
-                problems.append(
-                    TrialProblem(path, "missing", "the registry records it complete, but the file is missing")
-                )
+    analysed = {r["file"] for r in rows}
+    for a in reg.aborted:  # aborted attempts without any file
+        if a.file not in analysed and not any(p.file.startswith(a.file) for p in [*problems, *out]):
+            out.append(a)
+    for path, (status, _note) in reg.attempts.items():
+        if status == "complete" and not (data_dir / path).exists():
+            out.append(TrialProblem(path, "missing", "the registry records it complete, but the file is missing"))
+    return out
+
+
+#: Columns of whole numbers (nullable: a value can be missing).
+INT_COLUMNS = ("attempt", "position", "steps", "switches_activated", "tiles_real", "tiles_estimated", "tile_difference")
+
+
+def _frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+    """The trials table: columns :data:`COLUMNS`, ordered by scenario, participant, condition."""
     for r in rows:
         r["notes"] = "; ".join(r.pop("_notes"))
     df = pd.DataFrame(rows, columns=list(COLUMNS))
@@ -377,23 +377,9 @@ def read_trials(data_dir: str | Path, *, workers: int | None = None, require: bo
         df["_c"] = df["condition"].map({c: i for i, c in enumerate(condition_order(df["condition"]))})
         df = df.sort_values(["_s", "participant", "_c"], kind="stable").drop(columns=["_s", "_c"])
         df = df.reset_index(drop=True)
-        for col in (
-            "attempt",
-            "position",
-            "steps",
-            "switches_activated",
-            "tiles_real",
-            "tiles_estimated",
-            "tile_difference",
-        ):
+        for col in INT_COLUMNS:
             df[col] = df[col].astype("Int64")
-    problems.sort(key=lambda p: (not p.excluded, p.file))
-    table = TrialTable(data_dir, df, problems, files_read=len(finished), seconds=time.perf_counter() - t0, registry=reg)
-    if require and df.empty:
-        kinds = sorted({p.kind for p in problems if p.excluded})
-        extra = f"; found only: {', '.join(kinds)} files" if kinds else ""
-        raise AnalysisError(NO_TRIALS.format(path=data_dir, extra=extra))
-    return table
+    return df
 
 
 def _row(rel: str, ident: dict, md: dict[str, str], res: dict, reg: RegistryInfo | None) -> dict[str, Any]:
@@ -433,36 +419,37 @@ def _select(candidates: list[dict], problems: list[TrialProblem], reg: RegistryI
     """The latest complete attempt per participant × scenario × condition; the others become problems."""
     kept: list[dict] = []
     for row in candidates:
-        who = {k: row[k] for k in ("participant", "scenario", "condition")}
-        if reg is not None:
-            status = reg.attempts.get(row["file"])
-            if status is None:
-                if reg.attempts:
-                    row["_notes"].append("the registry has no attempt for this file")
-            elif status[0] != "complete":
-                reason = f": {status[1]}" if status[1] else ""
-                problems.append(
-                    TrialProblem(
-                        row["file"],
-                        "registry",
-                        f"the registry records this attempt as {status[0]}{reason}: not analysed",
-                        attempt=row["attempt"],
-                        **who,
-                    )
-                )
-                continue
-            if row["participant"] in reg.withdrawn:
-                problems.append(
-                    TrialProblem(
-                        row["file"],
-                        "withdrawn",
-                        f"{row['participant']} withdrew ({reg.withdrawn[row['participant']]}): not analysed",
-                        attempt=row["attempt"],
-                        **who,
-                    )
-                )
-                continue
-        kept.append(row)
+        refused = _registry_refusal(row, reg)
+        if refused is None:
+            kept.append(row)
+        else:
+            problems.append(refused)
+    return _latest(kept, problems)
+
+
+def _registry_refusal(row: dict, reg: RegistryInfo | None) -> TrialProblem | None:
+    """Why the registry keeps a file out of the analysis (an attempt not complete, a withdrawn
+    participant), or None; a file the registry does not know gets a note."""
+    if reg is None:
+        return None
+    who = {k: row[k] for k in ("participant", "scenario", "condition")}
+    status = reg.attempts.get(row["file"])
+    if status is None:
+        if reg.attempts:
+            row["_notes"].append("the registry has no attempt for this file")
+    elif status[0] != "complete":
+        reason = f": {status[1]}" if status[1] else ""
+        what = f"the registry records this attempt as {status[0]}{reason}: not analysed"
+        return TrialProblem(row["file"], "registry", what, attempt=row["attempt"], **who)
+    if row["participant"] in reg.withdrawn:
+        what = f"{row['participant']} withdrew ({reg.withdrawn[row['participant']]}): not analysed"
+        return TrialProblem(row["file"], "withdrawn", what, attempt=row["attempt"], **who)
+    return None
+
+
+def _latest(kept: list[dict], problems: list[TrialProblem]) -> list[dict]:
+    """The row of the latest attempt of each participant × scenario × condition; the older ones (and a
+    second file of the same attempt) become problems."""
     groups: dict[tuple[str, str, str], list[dict]] = {}
     for row in kept:
         groups.setdefault((row["participant"], row["scenario"], row["condition"]), []).append(row)

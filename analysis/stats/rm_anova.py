@@ -285,4 +285,3 @@ __all__ = [
     "sphericity",
     "sphericity_of",
 ]
-

@@ -217,5 +217,6 @@ def test_an_unreadable_registry_stops_the_report_with_a_message(built, tmp_path,
     assert run_cli(["report", str(copy), "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("navstudy report: error: ") and err.count("\n") == 1
-    assert "is not a usable navstudy registry" in err and "withdrawn participants" in err
+    # the registry's own message (participants.registry words it) names the file; the analysis says why it stops
+    assert str(copy / "registry.sqlite") in err and "withdrawn participants" in err
     assert not (tmp_path / "rep" / "results.json").exists()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import shutil
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -12,18 +13,18 @@ import pytest
 import studykit
 
 from analysis.errors import AnalysisError
-from analysis.logread import read_log
+from analysis.report import figures
 from analysis.report.trial_table import (
     NO_DATA_FOLDER,
     NO_TRIALS,
     NOT_A_FOLDER,
-    infer_tile_grid,
+    TrialSeries,
     read_trials,
     representative,
 )
 from experiment.log import format as lf
-from experiment.log.metrics import METRICS, compute_metrics, protocol_layout
-from experiment.log.recording import read_trial
+from experiment.log.metrics import METRICS, Events, Layout, compute_metrics, protocol_layout
+from experiment.log.reader import read_log, read_trial
 
 
 @pytest.fixture(scope="module")
@@ -209,31 +210,42 @@ def test_three_switches_run_to_the_limit(tmp_path):
     assert m.values["completion_time_s"] == 2.0 and m.values["completion_time_normalized"] == 1.0
 
 
-def test_protocol_layout_reads_grids_and_lists_defensively():
-    lay = protocol_layout(
-        studykit.PROTOCOLS["infrastructure_monitoring"].format(limit=400.0), "infrastructure_monitoring"
-    )
-    np.testing.assert_allclose(lay.tiles, studykit.TILES)
-    lay = protocol_layout(studykit.PROTOCOLS["power_grid"].format(limit=90.0), "power_grid")
-    np.testing.assert_allclose(lay.switches, studykit.SWITCHES)
-    assert lay.tiles is None
-    lay = protocol_layout("[scenario.tiles]\ntile_centres = [[0, 0], [1, 0], [0, 1]]\n")
-    assert lay.tiles.shape == (3, 2)
+def test_the_layout_is_the_protocol_s_in_the_log():
+    # the shipped protocols as a log carries them: the 100 tiles of #2 and the 4 switches of #1 (the paper's)
+    shipped = resources.files("protocols")
+    text = (shipped / "infrastructure_monitoring.toml").read_text(encoding="utf-8")
+    lay = protocol_layout(text, "infrastructure_monitoring")
+    assert lay.tiles.shape == (100, 2) and len(np.unique(lay.tiles, axis=0)) == 100
+    lay = protocol_layout((shipped / "power_grid.toml").read_text(encoding="utf-8"), "power_grid")
+    assert lay.switches.shape == (4, 2) and lay.tiles is None
     assert protocol_layout("this is [not toml").tiles is None
     assert protocol_layout("").source == "none"
-    assert protocol_layout("[monitoring]\nnx = 'ten'\n").tiles is None
 
 
-def test_tile_grid_inferred_from_events():
-    rng = np.random.default_rng(2)
-    idx = rng.integers(0, 100, 300)
-    idx[:2] = (0, 99)
-    centres = studykit.TILES[idx]
-    pos = centres + rng.uniform(-0.15, 0.15, centres.shape)
-    got = infer_tile_grid(idx, pos[:, 0], pos[:, 1])
-    assert got is not None and got.shape == (100, 2)
-    assert np.abs(got - studykit.TILES).max() < 0.05
-    assert infer_tile_grid(np.array([1, 2]), np.zeros(2), np.zeros(2)) is None
+def _series(layout: Layout, idx: list[int]) -> TrialSeries:
+    n = len(idx)
+    events = Events(
+        t=np.arange(n, dtype=float),
+        kind=["tile_visited"] * n,
+        index=np.array(idx),
+        by=["real"] * n,
+        x=np.arange(n, dtype=float),
+        y=np.zeros(n),
+    )
+    xy = np.zeros((2, 2))
+    return TrialSeries("f.mcap", "N", np.zeros(2), np.ones(2), xy, xy, events, layout)
+
+
+def test_the_tiles_figure_draws_the_layout_of_the_logs_and_never_fits_one():
+    centres = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    got, source = figures.tile_centres_of({"N": _series(Layout(tiles=centres, source="protocol_toml"), [0, 3])})
+    np.testing.assert_array_equal(got, centres)
+    assert source == "protocol_toml"
+    # without a layout in the logs the visits are drawn where they happened: no grid is guessed, even
+    # from visits that lie on one
+    assert figures.tile_centres_of({"N": _series(Layout(), [0, 1, 2, 3, 5, 7])}) == (None, "none")
+    fig, source = figures.tiles_figure({"N": _series(Layout(), [0, 1, 2])}, title="t")
+    assert source == "none" and fig.axes
 
 
 def test_representative_is_the_participant_closest_to_the_median(table):
