@@ -104,8 +104,8 @@ def format_report(report: CheckReport) -> str:
         lines.append(f"ok: the registry is sound and agrees with the trial files in {report.data_dir}")
     else:
         n = len(report.problems)
-        lines.append(
-            f"{n} problem{'s' if n != 1 else ''} found in {report.data_dir}; if the registry is damaged, "
-            f"{restore_hint(report.data_dir)}"
-        )
+        summary = f"{n} problem{'s' if n != 1 else ''} found in {report.data_dir}"
+        if not any("restore" in p for p in report.problems):
+            summary += f"; if the registry is damaged, {restore_hint(report.data_dir)}"
+        lines.append(summary)
     return "\n".join(lines)

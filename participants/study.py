@@ -5,7 +5,9 @@ the conditions, the scenarios (each pointing at its own scenario protocol, e.g. 
 resolved relative to the study file), breaks, what a participant is told before each scenario and
 condition, and the questionnaire wording. :func:`load_study` checks every key; a bad file raises
 :class:`~participants.errors.StudyFileError` with one message naming the file, the key, the value and
-what was expected — unknown keys included — and never a traceback.
+what was expected — unknown keys included — and never a traceback. Each scenario entry's protocol file
+must exist and be a protocol of that scenario (its ``[protocol] scenario`` is the entry's name; read with
+``tomllib`` only, the protocol's own checks are the experiment's).
 """
 
 from __future__ import annotations

@@ -135,11 +135,16 @@ class Header:
 
 
 def read_header(conn: sqlite3.Connection) -> Header:
-    """Read the header fields and the table names (raises ``sqlite3.DatabaseError`` on a foreign file)."""
-    app = conn.execute("PRAGMA application_id").fetchone()[0]
-    version = conn.execute("PRAGMA user_version").fetchone()[0]
-    names = conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'").fetchall()
-    return Header(app, version, frozenset(row[0] for row in names))
+    """Read the header fields and the table names (raises ``sqlite3.DatabaseError`` on a foreign file).
+
+    One statement, so one snapshot: read as three, another process's first migration could commit in
+    between (no id, version 0, yet navstudy's tables — neither new nor navstudy's).
+    """
+    app, version, names = conn.execute(
+        "SELECT (SELECT application_id FROM pragma_application_id), (SELECT user_version FROM pragma_user_version), "
+        "(SELECT group_concat(name, char(31)) FROM sqlite_master WHERE type = 'table')"
+    ).fetchone()
+    return Header(app, version, frozenset(names.split("\x1f")) if names else frozenset())
 
 
 def navstudy_version() -> str:

@@ -200,7 +200,7 @@ class Registry:
         if pseudonym is not None:
             validate_pseudonym(pseudonym)
         if replaces is not None:
-            validate_pseudonym(replaces, "--replaces")
+            validate_pseudonym(replaces, "--replaces pseudonym")
         now = now_iso()
         with self.write() as conn:
             self._check_design(conn, study)

@@ -24,3 +24,19 @@ def data(tmp_path: Path) -> Path:
 @pytest.fixture
 def registry(data: Path) -> Registry:
     return Registry(data, create=True)
+
+
+@pytest.fixture
+def world_readable_dir():
+    """A folder under the system's temp dir (pytest's tmp_path is mode 700: 'nobody' cannot enter it)."""
+    import os
+    import shutil
+    import tempfile
+
+    base = Path(tempfile.mkdtemp(prefix="navstudy-ro-"))
+    os.chmod(base, 0o755)
+    yield base
+    for p in (base, *base.rglob("*")):
+        if p.is_dir():
+            os.chmod(p, 0o755)
+    shutil.rmtree(base)

@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sqlite3
 from pathlib import Path
+
+import pytest
 
 from participants import cli as pcli
 from participants.registry import partial_path
@@ -78,3 +81,52 @@ def simultaneously_on_fresh_folders(fn, base: Path, *, rounds: int, processes: i
         for p in procs:
             p.join(timeout=60)
     return results
+
+
+def as_unprivileged(fn):
+    """Run ``fn()`` where file permissions apply: here if not root, else in a forked child as 'nobody'.
+    Returns ("ok", value) or ("error", message)."""
+    import pickle
+
+    def call():
+        try:
+            return ("ok", fn())
+        except Exception as exc:  # reported to the caller, which asserts on it
+            return ("error", f"{type(exc).__name__}: {exc}")
+
+    if os.geteuid() != 0:
+        return call()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: drop to nobody, answer through the pipe
+        os.close(r)
+        try:
+            os.setgid(65534)
+            os.setuid(65534)
+        except OSError as exc:
+            out = ("cannot drop privileges", str(exc))
+        else:
+            out = call()
+        os.write(w, pickle.dumps(out))
+        os._exit(0)
+    os.close(w)
+    data = b""
+    while chunk := os.read(r, 65536):
+        data += chunk
+    os.waitpid(pid, 0)
+    out = pickle.loads(data)
+    if out[0] == "cannot drop privileges":
+        pytest.skip(f"running as root and cannot become 'nobody' to test file permissions: {out[1]}")
+    return out
+
+
+def corrupt_table(path: Path, table: str) -> None:
+    """Overwrite the root page of ``table`` with noise (the file stays an SQLite database)."""
+    conn = sqlite3.connect(path)
+    root = conn.execute("SELECT rootpage FROM sqlite_master WHERE name = ?", (table,)).fetchone()[0]
+    size = conn.execute("PRAGMA page_size").fetchone()[0]
+    conn.close()
+    assert not path.with_name(path.name + "-wal").exists()  # everything is in the main file
+    with open(path, "r+b") as f:
+        f.seek((root - 1) * size)
+        f.write(bytes(range(256)) * (size // 256))

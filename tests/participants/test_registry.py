@@ -2,10 +2,9 @@ from __future__ import annotations
 
 import multiprocessing
 import sqlite3
-from pathlib import Path
 
 import pytest
-from participants_testkit import STUDY_FILE, simultaneously_on_fresh_folders, write_study
+from participants_testkit import STUDY_FILE, as_unprivileged, simultaneously_on_fresh_folders, write_study
 
 from participants.errors import ParticipantsError
 from participants.registry import SCHEMA_VERSION, Registry, schema, trial_relpath
@@ -207,60 +206,6 @@ def test_read_only_registry_does_not_migrate_an_old_one(registry, monkeypatch):
         assert conn.execute("SELECT count(*) FROM extra").fetchone()[0] == 0
 
 
-def _as_unprivileged(fn):
-    """Run ``fn()`` where file permissions apply: here if not root, else in a forked child as 'nobody'.
-    Returns ("ok", value) or ("error", message)."""
-    import os
-    import pickle
-
-    def call():
-        try:
-            return ("ok", fn())
-        except Exception as exc:  # reported to the caller, which asserts on it
-            return ("error", f"{type(exc).__name__}: {exc}")
-
-    if os.geteuid() != 0:
-        return call()
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # child: drop to nobody, answer through the pipe
-        os.close(r)
-        try:
-            os.setgid(65534)
-            os.setuid(65534)
-        except OSError as exc:
-            out = ("cannot drop privileges", str(exc))
-        else:
-            out = call()
-        os.write(w, pickle.dumps(out))
-        os._exit(0)
-    os.close(w)
-    data = b""
-    while chunk := os.read(r, 65536):
-        data += chunk
-    os.waitpid(pid, 0)
-    out = pickle.loads(data)
-    if out[0] == "cannot drop privileges":
-        pytest.skip(f"running as root and cannot become 'nobody' to test file permissions: {out[1]}")
-    return out
-
-
-@pytest.fixture
-def world_readable_dir():
-    """A folder under the system's temp dir (pytest's tmp_path is mode 700: 'nobody' cannot enter it)."""
-    import os
-    import shutil
-    import tempfile
-
-    base = Path(tempfile.mkdtemp(prefix="navstudy-ro-"))
-    os.chmod(base, 0o755)
-    yield base
-    for p in (base, *base.rglob("*")):
-        if p.is_dir():
-            os.chmod(p, 0o755)
-    shutil.rmtree(base)
-
-
 def _read_only_folder(base, registry, *, with_unmerged_wal: bool):
     import os
     import shutil
@@ -285,13 +230,13 @@ def _read_only_folder(base, registry, *, with_unmerged_wal: bool):
 
 def test_read_only_registry_in_a_folder_nobody_may_write(world_readable_dir, registry):
     folder = _read_only_folder(world_readable_dir, registry, with_unmerged_wal=False)
-    status, value = _as_unprivileged(lambda: [p.pseudonym for p in Registry(folder, read_only=True).participants()])
+    status, value = as_unprivileged(lambda: [p.pseudonym for p in Registry(folder, read_only=True).participants()])
     assert (status, value) == ("ok", ["P01"])
     assert sorted(p.name for p in folder.iterdir()) == ["registry.sqlite"]  # nothing written there
 
 
 def test_read_only_registry_with_unmerged_changes_in_an_unwritable_folder_says_so(world_readable_dir, registry):
     folder = _read_only_folder(world_readable_dir, registry, with_unmerged_wal=True)
-    status, value = _as_unprivileged(lambda: Registry(folder, read_only=True).participants())
+    status, value = as_unprivileged(lambda: Registry(folder, read_only=True).participants())
     assert status == "error"
     assert "its folder is not writable and registry.sqlite-wal holds changes not yet merged" in value

@@ -138,3 +138,46 @@ def test_cli_reports_a_bad_protocol_without_traceback(tmp_path, capsys):
         f"navstudy plan: error: {path}: key 'study.counterbalancing': value 'latin' is not valid; "
         "expected one of 'williams', 'random'\n"
     )
+
+
+def test_a_scenario_entry_naming_another_scenarios_protocol_is_refused(tmp_path, capsys):
+    # the power_grid entry points at the monitoring protocol: its trials would run the wrong scenario
+    path = write_variant(tmp_path, 'protocol = "power_grid.toml"', 'protocol = "infrastructure_monitoring.toml"')
+    message = (
+        f"{path}: key 'scenarios[0].protocol' (scenario 'power_grid'): {tmp_path / 'infrastructure_monitoring.toml'} "
+        "is a protocol of scenario 'infrastructure_monitoring', not 'power_grid'; point the entry at a power_grid "
+        "protocol"
+    )
+    with pytest.raises(StudyFileError) as info:
+        load_study(path)
+    assert str(info.value) == message
+    for argv in (["plan", str(tmp_path / "d")], ["participants", "add", "--data", str(tmp_path / "d")]):
+        assert run_cli([*argv, "--protocol", str(path)]) == 2
+        assert capsys.readouterr().err.endswith(f"error: {message}\n")
+    assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize(
+    ("protocol_text", "what"),
+    [
+        (None, "does not exist"),
+        ("[protocol\n", "is not valid TOML: "),
+        ("[world]\nmarker_distance = 2.0\n", "has no [protocol] scenario, so it is not a scenario protocol"),
+        ("[protocol]\nscenario = 3\n", "has no [protocol] scenario, so it is not a scenario protocol"),
+    ],
+)
+def test_a_scenario_protocol_that_cannot_say_its_scenario_is_refused(tmp_path, protocol_text, what):
+    path = write_variant(tmp_path, 'protocol = "power_grid.toml"', 'protocol = "other.toml"')
+    if protocol_text is not None:
+        (tmp_path / "other.toml").write_text(protocol_text)
+    with pytest.raises(StudyFileError) as info:
+        load_study(path)
+    assert str(info.value).startswith(
+        f"{path}: key 'scenarios[0].protocol' (scenario 'power_grid'): {tmp_path / 'other.toml'} {what}"
+    )
+
+
+def test_the_study_file_itself_is_not_a_scenario_protocol(tmp_path):
+    path = write_variant(tmp_path, 'protocol = "infrastructure_monitoring.toml"', 'protocol = "study.toml"')
+    with pytest.raises(StudyFileError, match=r"key 'scenarios\[1\].protocol' \(scenario 'infrastructure_monitoring'\)"):
+        load_study(path)
