@@ -17,26 +17,31 @@ filtered out *because of the user's task* — exactly the gradient components th
 moving the controlled point, so a small step along f_usr provably increases ‖G‖_μ (to first order the
 gain is β⁻¹ fᵀ (J₄N₃)^{†ᵀ}... = ‖V₄ᵀ∇‖² > 0). ``"paper"`` gives eq. (5) literally.
 
+Note that J₄ N₄ = 0 (N₄ removes the row space of J₄ N₃), so the literal eq. (5) is β J₄ ∇: what it shows
+the user does not depend on the projector at all (tested to 1e-9).
+
 The user's desired value integrates the operator's rate command, usr_d ← usr_d + u_h dt (eq. 10), and is
 then kept within ``user_leash`` of the controlled point (anti-windup; :meth:`Controller.step`).
+
+A control point never moves faster than ``point_rate_max``: with ``saturation = "stack"`` the speed is
+taken from the lowest priority first (the CG ascent, then the user's task, …) so every task above the
+one scaled keeps its rate exactly; ``"uniform"`` (the first rule, kept for older logs) slows all of u_c.
+Each step reports which task the cap scaled (:mod:`experiment.control.saturation`). The whole step runs
+in one compiled call (:mod:`experiment.control.kernel`); the methods below expose its pieces.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from experiment.control import kernel
 from experiment.control.conditions import Condition
-from experiment.control.gramian import (
-    _gramian,
-    _gramian_vjp,
-    _log_norm_and_gbar,
-    log_schatten_gramian_and_gradient,
-)
-from experiment.control.priority import _prioritized, prioritized_solution
+from experiment.control.gramian import log_schatten_gramian_and_gradient
+from experiment.control.priority import prioritized_solution
+from experiment.control.saturation import SATURATION_RULES
 from experiment.control.sensor_model import SensorModel
 from experiment.control.spline import SampledBasis, basis_rows
 from experiment.control.tasks import (
@@ -49,135 +54,130 @@ from experiment.control.tasks import (
 )
 
 
-@njit(cache=True)
-def _control_kernel(
-    X, r_now, r_ahead, B0, B1, ds, q_hat, q_hat_dot, usr_d, u_h, P_inv, markers, r_diag, d1, d2, sample_weight,
-    mu, gains, v_min, length_desired, centroid_task, cg_task, paper_feedback, beta, cg_rate_max, point_rate_max,
-    rank_eps, sigma0, lambda_max,
-):
-    """One step of :meth:`Controller.step`, compiled: the same task functions, stack and Gramian kernels
-    the methods use, called without leaving numba (the Python-level calls cost more than the maths)."""
-    p = B0 @ X
-    dpath = B1 @ X
-    v = np.sqrt(dpath[:, 0] ** 2 + dpath[:, 1] ** 2)
-    t1 = state_coherency(X, r_now[0], r_now[1], r_now[2], q_hat, q_hat_dot)
-    t2 = flatness_regularity(B1, dpath, v, ds, v_min)
-    t3 = loop_length(B1, dpath, v, ds, length_desired)
-    if centroid_task:
-        t4 = centroid(B0, B1, p, dpath, v, ds, usr_d, u_h)
-    else:
-        t4 = point_on_path(X, r_ahead[0], r_ahead[1], usr_d, u_h)
-    reg_active = np.any(t2.jacobian != 0.0)
-    n = X.size
-    rows = 6 + (1 if reg_active else 0)
-    J_all = np.empty((rows, n))
-    targets = np.empty(rows)
-    sizes = np.empty(4 if reg_active else 3, dtype=np.int64)
-    r = 0
-    k = 0
-    for task, gain, active in ((t1, gains[0], True), (t2, gains[1], reg_active), (t3, gains[2], True),
-                               (t4, gains[3], True)):
-        if not active:
-            continue
-        m = task.value.shape[0]
-        J_all[r : r + m] = task.jacobian
-        targets[r : r + m] = -gain * task.value - task.drift
-        sizes[k] = m
-        r += m
-        k += 1
-    u, N4, N3 = _prioritized(J_all, targets, sizes, rank_eps, sigma0, lambda_max)
-    p_now = r_now[0] @ X
-    G = _gramian(p, p_now, p_now, P_inv, markers, r_diag, d1, d2, sample_weight)
-    log_norm, G_bar = _log_norm_and_gbar(G, mu)
-    g_pos, g_start, g_end = _gramian_vjp(p, p_now, p_now, P_inv, markers, r_diag, d1, d2, sample_weight, G_bar)
-    grad = (B0.T @ g_pos + np.outer(r_now[0], g_start + g_end)).reshape(-1)
-    projected = N4 @ grad
-    if cg_task:
-        du = gains[4] * projected  # eq. (11)
-        size = np.sqrt(du @ du)
-        if size > cg_rate_max:
-            du = du * (cg_rate_max / size)
-        u = u + du
-    filtered = (grad if paper_feedback else N3 @ grad) - projected
-    feedback = beta * (t4.jacobian @ filtered)  # eq. (5)
-    # Explicit Euler on ẋ_c = u_c is only accurate while a step moves the path little: a burst (an EKF
-    # jump, a flatness potential switching on) is slowed down uniformly, which keeps the direction of u_c,
-    # hence the order of priorities, and spreads the correction over a few steps.
-    speeds = np.sqrt(u[0::2] ** 2 + u[1::2] ** 2)
-    fastest = speeds.max()
-    if fastest > point_rate_max:
-        u = u * (point_rate_max / fastest)
-    values = np.empty(7)
-    values[0:3] = t1.value
-    values[3] = t2.value[0]
-    values[4] = t3.value[0]
-    values[5:7] = t4.value
-    return u, t4.value + usr_d, feedback, log_norm, grad, values
-
-
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Parameters of the shared controller (protocol values; defaults documented in protocols/)."""
+    """Parameters of the shared controller: every number the control step uses, with its default.
+
+    The protocol file sets them (keys named as the fields). A field added after logs were made has the
+    default that reproduces those logs (``user_leash``, ``saturation``, ``v_guard``,
+    ``measurement_variance_rate``); the shipped protocols set the corrected values.
+    """
 
     sensor: SensorModel = field(default_factory=SensorModel.paper)
-    n_control: int = 12
+    n_control: int = 12  # N, control points of the closed spline (eq. 3)
     period: float = 20.0  # T, s per loop
     n_samples: int = 64  # M, quadrature samples per loop
     length_desired: float = 10.0  # L_d, m
     user_task: str = "point"  # "point" (scenario #1) or "centroid" (scenario #2)
     point_ahead: float = 2.0  # s̃, loop-parameter offset of the controlled point, s
-    mu: float = -10.0
-    k_coherency: float = 5.0
-    k_regularity: float = 1.0
-    k_length: float = 2.0
-    k_user: float = 2.0
-    k_cg: float = 2.0
+    mu: float = -10.0  # Schatten exponent μ ≪ −1 (Problem 1)
+    k_coherency: float = 5.0  # k₁, 1/s (eq. 8)
+    k_regularity: float = 1.0  # k₂, 1/s (eq. 9)
+    k_length: float = 2.0  # k₃, 1/s
+    k_user: float = 2.0  # k₄, 1/s (eq. 10)
+    k_cg: float = 2.0  # k₅, gain of the CG ascent (eq. 11)
     cg_rate_max: float = 1.0  # m/s, cap on ‖⁵u − ⁴u‖
-    point_rate_max: float = 2.0  # m/s, cap on the speed of any control point (see Controller.step)
+    point_rate_max: float = 2.0  # m/s, cap on the speed of any control point (see saturation)
+    # "uniform": the whole u_c is slowed (every task gives way; older logs); "stack": lowest priority first
+    saturation: str = "uniform"
     user_leash: float = math.inf  # m, largest ‖usr_d − usr‖ (anti-windup of eq. 10; inf: eq. 10 as written)
     max_point_step: float = 0.08  # m, largest control-point move of one Euler sub-step
-    max_substeps: int = 8
-    v_min: float = 0.15  # m/s, flatness-regularity threshold
+    max_substeps: int = 8  # Euler sub-steps per control step at most (the last one finishes the step)
+    v_min: float = 0.15  # m/s, flatness-regularity threshold (eq. 9)
+    # m/s, divisions by v use max(v, v_guard) near the flatness singularity v = 0 (0: none, as older logs)
+    v_guard: float = 0.0
     beta: float = 1.0  # feedback gain of eq. (5)
     feedback_projection: str = "user"  # "user": β J₄ (N₃ − N₄) ∇; "paper": β J₄ (I − N₄) ∇ (see module doc)
-    measurement_rate: float = 20.0  # f_m, Hz
-    rank_eps: float = 1e-9
-    sigma0: float = 1e-3
-    lambda_max: float = 1e-2
+    measurement_rate: float = 20.0  # f_m, Hz: sensor readings per second
+    # Hz: sensor.r_diag is the variance of one reading at this rate; at f_m a reading has r_diag · f_m / it,
+    # so the information per second does not depend on f_m. None: r_diag per reading at any rate (older logs)
+    measurement_variance_rate: float | None = None
+    rank_eps: float = 1e-9  # singular values above it are removed by the projectors (priority)
+    sigma0: float = 1e-3  # damping starts below this singular value (priority)
+    lambda_max: float = 1e-2  # largest damping λ of the pseudo-inverse (priority)
 
     def __post_init__(self) -> None:
-        if self.user_task not in ("point", "centroid"):
-            raise ValueError(f"user_task must be 'point' or 'centroid', got {self.user_task!r}")
-        if self.mu >= -1:
-            raise ValueError(f"mu must be ≪ −1 (e.g. −10), got {self.mu}")
-        if self.feedback_projection not in ("user", "paper"):
-            raise ValueError(f"feedback_projection must be 'user' or 'paper', got {self.feedback_projection!r}")
-        if not self.user_leash > 0:
-            raise ValueError(f"user_leash must be > 0 m (a large value gives eq. 10 literally), got {self.user_leash}")
-        if self.n_control < 6:
-            raise ValueError(f"n_control must be at least 6 for the four tasks to leave room, got {self.n_control}")
+        _check_config(self)
+
+    def reading_variances(self) -> np.ndarray:
+        """R_ii of one reading at the measurement rate f_m (see ``measurement_variance_rate``)."""
+        if self.measurement_variance_rate is None:
+            return self.sensor.r_diag
+        return self.sensor.r_diag * (self.measurement_rate / self.measurement_variance_rate)
+
+
+def _check_config(c: ControllerConfig) -> None:
+    """ValueError naming the field, the value and what was expected."""
+    choices = {"user_task": ("point", "centroid"), "feedback_projection": ("user", "paper"),
+               "saturation": SATURATION_RULES}
+    for name, options in choices.items():
+        if getattr(c, name) not in options:
+            expected = " or ".join(repr(o) for o in options)
+            raise ValueError(f"{name} must be {expected}, got {getattr(c, name)!r}")
+    if c.mu >= -1:
+        raise ValueError(f"mu must be ≪ −1 (e.g. −10), got {c.mu}")
+    if not c.user_leash > 0:
+        raise ValueError(f"user_leash must be > 0 m (a large value gives eq. 10 literally), got {c.user_leash}")
+    if c.n_control < 6:
+        raise ValueError(f"n_control must be at least 6 for the four tasks to leave room, got {c.n_control}")
+    if not (isinstance(c.max_substeps, int) and c.max_substeps >= 1):
+        raise ValueError(f"max_substeps must be an integer ≥ 1, got {c.max_substeps!r}")
+    positive = ("max_point_step", "point_rate_max", "cg_rate_max", "sigma0", "measurement_rate")
+    non_negative = ("v_guard", "rank_eps", "lambda_max")
+    for name in positive:
+        if not getattr(c, name) > 0:
+            raise ValueError(f"{name} must be > 0, got {getattr(c, name)}")
+    for name in non_negative:
+        if not getattr(c, name) >= 0:
+            raise ValueError(f"{name} must be ≥ 0, got {getattr(c, name)}")
+    rate = c.measurement_variance_rate
+    if rate is not None and not rate > 0:
+        raise ValueError(f"measurement_variance_rate must be > 0 Hz (or left out), got {rate}")
 
 
 @dataclass(frozen=True)
 class ControllerState:
-    """Control points (N, 2), loop parameter s_t, the user's desired value usr_d (2,)."""
+    """Control points (N, 2), loop parameter s_t, the user's desired value usr_d (2,).
+
+    ``inputs`` caches the flat inputs (v, ω) of these control points at s (the step computes them with
+    the new path); None: computed when asked.
+    """
 
     control_points: np.ndarray
     s: float
     usr_desired: np.ndarray
+    inputs: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
 class ControlOutput:
     """What one control step computed (for the robot, the operator's display and the log)."""
 
-    u_c: np.ndarray  # (2N,)
+    u_c: np.ndarray  # (2N,) the first sub-step's rate, after the speed cap
     usr: np.ndarray  # current value of the user-controlled property (2,)
     feedback: np.ndarray  # f_usr of eq. (5) (2,)
     log_schatten: float  # log ‖G‖_μ
     gradient: np.ndarray  # ∇_{x_c} log ‖G‖_μ (2N,)
     task_values: tuple[np.ndarray, ...]
     loop_length: float
+    cap_task: int = 0  # the most important task the speed cap scaled in the step (0: none; 1–4: a task
+    #                    of Problem 1 gave way; 5: only the CG ascent)
+    cap_scale: float = 1.0  # the factor that task's rate was scaled by (smallest over the sub-steps)
+    substeps: int = 1  # Euler sub-steps taken
+
+
+def _step_params(c: ControllerConfig, basis: SampledBasis) -> kernel.StepParams:
+    return kernel.StepParams(
+        n_control=int(c.n_control), period=float(c.period), point_ahead=float(c.point_ahead), ds=float(basis.ds),
+        sample_weight=float(basis.ds * c.measurement_rate), d1=float(c.sensor.d1), d2=float(c.sensor.d2),
+        mu=float(c.mu), k_coherency=float(c.k_coherency), k_regularity=float(c.k_regularity),
+        k_length=float(c.k_length), k_user=float(c.k_user), k_cg=float(c.k_cg), v_min=float(c.v_min),
+        v_guard=float(c.v_guard), length_desired=float(c.length_desired), beta=float(c.beta),
+        cg_rate_max=float(c.cg_rate_max), point_rate_max=float(c.point_rate_max), rank_eps=float(c.rank_eps),
+        sigma0=float(c.sigma0), lambda_max=float(c.lambda_max), max_point_step=float(c.max_point_step),
+        max_substeps=int(c.max_substeps), user_leash=float(c.user_leash), centroid_task=c.user_task == "centroid",
+        paper_feedback=c.feedback_projection == "paper", stack_saturation=c.saturation == "stack",
+    )
 
 
 class Controller:
@@ -187,7 +187,11 @@ class Controller:
         self.config = config
         self.basis = SampledBasis.build(config.n_control, config.period, config.n_samples)
         self._sample_weight = self.basis.ds * config.measurement_rate
-        self._gains = np.array([config.k_coherency, config.k_regularity, config.k_length, config.k_user, config.k_cg])
+        self._r_diag = np.ascontiguousarray(config.reading_variances(), dtype=np.float64)
+        self._params = _step_params(config, self.basis)
+        self._basis_pair = np.ascontiguousarray(np.stack([self.basis.b0, self.basis.b1]))
+        markers = np.asarray(config.sensor.markers, dtype=np.float64)
+        self._sensor = np.ascontiguousarray(np.column_stack([markers, self._r_diag]))
 
     # --- geometry -------------------------------------------------------------------------------
     def rows(self, s: float) -> np.ndarray:
@@ -196,9 +200,12 @@ class Controller:
 
     def flat_inputs(self, state: ControllerState, rows: np.ndarray | None = None) -> np.ndarray:
         """u_γ = (v, ω) at s_t: what the robot is commanded (flatness, Section V); ``rows`` = rows(s_t)."""
-        _, d1, d2 = (self.rows(state.s) if rows is None else rows) @ state.control_points
-        v2 = d1 @ d1
-        return np.array([np.sqrt(v2), (d2[1] * d1[0] - d1[1] * d2[0]) / v2])
+        if rows is None and state.inputs is not None:
+            return state.inputs
+        rows = self.rows(state.s) if rows is None else rows
+        v, w = kernel.flat_inputs(np.ascontiguousarray(state.control_points, dtype=np.float64), rows,
+                                  self.config.v_guard)
+        return np.array([v, w])
 
     def user_value(self, state: ControllerState) -> np.ndarray:
         """The current value of the user-controlled property (point s̃ ahead, or centroid)."""
@@ -227,7 +234,7 @@ class Controller:
             p_samples = B.b0 @ X
         p_now = b_now @ X
         log_norm, _, g_pos, g_start, g_end = log_schatten_gramian_and_gradient(
-            p_samples, p_now, p_now, P_inv, c.sensor.markers, c.sensor.r_diag, c.sensor.d1, c.sensor.d2,
+            p_samples, p_now, p_now, P_inv, c.sensor.markers, self._r_diag, c.sensor.d1, c.sensor.d2,
             self._sample_weight, c.mu,
         )
         grad = B.b0.T @ g_pos + np.outer(b_now, g_start + g_end)
@@ -244,16 +251,18 @@ class Controller:
         d1 = B.b1 @ X
         v = np.sqrt(d1[:, 0] * d1[:, 0] + d1[:, 1] * d1[:, 1])
         r0, r1, r2 = self.rows(state.s)
+        q_hat, q_hat_dot, u_h = (np.asarray(a, dtype=float) for a in (q_hat, q_hat_dot, u_h))
         tasks = [
-            state_coherency(X, r0, r1, r2, q_hat, q_hat_dot),
-            flatness_regularity(B.b1, d1, v, B.ds, c.v_min),
-            loop_length(B.b1, d1, v, B.ds, c.length_desired),
+            state_coherency(X, r0, r1, r2, q_hat, q_hat_dot, c.v_guard),
+            flatness_regularity(B.b1, d1, v, B.ds, c.v_min, c.v_guard),
+            loop_length(B.b1, d1, v, B.ds, c.length_desired, c.v_guard),
         ]
+        usr_d = np.asarray(state.usr_desired, dtype=float)
         if c.user_task == "point":
             a0, a1, _ = self.rows(state.s + c.point_ahead)
-            tasks.append(point_on_path(X, a0, a1, state.usr_desired, u_h))
+            tasks.append(point_on_path(X, a0, a1, usr_d, u_h))
         else:
-            tasks.append(centroid(B.b0, B.b1, p, d1, v, B.ds, state.usr_desired, u_h))
+            tasks.append(centroid(B.b0, B.b1, p, d1, v, B.ds, usr_d, u_h, c.v_guard))
         return tasks, {"p": p, "d1": d1, "v": v, "b_now": r0}
 
     def stack(self, tasks: list[TaskTerms], gains: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -265,6 +274,27 @@ class Controller:
             [t.jacobian for t, _ in active],
             [-k * t.value - t.drift for t, k in active],
             rank_eps=c.rank_eps, sigma0=c.sigma0, lambda_max=c.lambda_max,
+        )
+
+    # --- the step -------------------------------------------------------------------------------
+    def _signals(self, q_hat, u_h, q_hat_dot) -> np.ndarray:
+        out = np.empty(8)
+        out[0:3] = q_hat
+        out[3:6] = kernel.Q_DOT_FROM_PATH if q_hat_dot is None else q_hat_dot
+        out[6:8] = u_h
+        return out
+
+    def rates(
+        self, state: ControllerState, q_hat: np.ndarray, P_inv: np.ndarray, u_h: np.ndarray, condition: Condition,
+        q_hat_dot: np.ndarray | None = None,
+    ) -> kernel.Rates:
+        """One evaluation of the stack at the current x_c (no Euler step): u_c after the speed cap, the
+        levels before it (Δu per task, highest first), the task the cap scaled; see :class:`kernel.Rates`."""
+        return kernel.evaluate_at(
+            np.ascontiguousarray(state.control_points, dtype=np.float64),
+            np.asarray(state.usr_desired, dtype=np.float64), self._signals(q_hat, u_h, q_hat_dot),
+            np.ascontiguousarray(P_inv, dtype=np.float64), float(state.s), condition.cg_task,
+            self._basis_pair, self._sensor, self._params,
         )
 
     def step(
@@ -279,71 +309,34 @@ class Controller:
         P_inv: np.ndarray | None = None,
     ) -> tuple[ControllerState, ControlOutput]:
         """One control step: u_c from the stack, x_c ← x_c + u_c dt, usr_d ← usr_d + u_h dt (eq. 10),
-        usr_d kept within ``user_leash`` of the point.
+        usr_d kept within ``user_leash`` of the point (:func:`experiment.control.kernel.control_step`).
 
         ``state.s`` must already be the current parameter s_t; the caller advances it with time.
         q_hat_dot defaults to the unicycle's q̇ at q̂ under the current flat inputs (the EKF's prediction);
         P_inv (the information matrix P⁻¹, which the information-form EKF has at hand) to inv(P).
         """
-        c = self.config
-        rows_now, rows_ahead = self.rows(state.s), self.rows(state.s + c.point_ahead)
-        if q_hat_dot is None:
-            v, w = self.flat_inputs(state, rows_now)
-            q_hat_dot = np.array([v * np.cos(q_hat[2]), v * np.sin(q_hat[2]), w])
         if P_inv is None:
             P_inv = np.linalg.inv(P)
-        B = self.basis
-        sensor = c.sensor
-        q_hat = np.asarray(q_hat, dtype=float)
-        q_hat_dot = np.asarray(q_hat_dot, dtype=float)
-        u_h = np.asarray(u_h, dtype=float)
-        X = state.control_points
-        usr_d = np.asarray(state.usr_desired, dtype=float)
-        remaining = dt
-        first = None
-        for _ in range(c.max_substeps):
-            u, usr, feedback, log_norm, grad, values = _control_kernel(
-                X, rows_now, rows_ahead, B.b0, B.b1, B.ds, q_hat, q_hat_dot, usr_d, u_h, P_inv, sensor.markers,
-                sensor.r_diag, sensor.d1, sensor.d2, self._sample_weight, c.mu, self._gains, c.v_min,
-                c.length_desired, c.user_task == "centroid", condition.cg_task, c.feedback_projection == "paper",
-                c.beta, c.cg_rate_max, c.point_rate_max, c.rank_eps, c.sigma0, c.lambda_max,
-            )
-            if not np.isfinite(log_norm):
-                raise ValueError("the Constructibility Gramian is not positive definite (is P positive definite?)")
-            if first is None:
-                first = (u, usr, feedback, log_norm, grad, values)
-            # Explicit Euler on ẋ_c = u_c, in sub-steps that move no control point by more than
-            # max_point_step (a burst — an EKF jump — would otherwise leave a second-order error in the
-            # length and the other tasks); almost every step is a single Euler step.
-            fastest = float(np.sqrt((u[0::2] ** 2 + u[1::2] ** 2).max()))
-            h = remaining
-            if fastest * remaining > c.max_point_step:
-                h = c.max_point_step / fastest
-            X = X + h * u.reshape(-1, 2)
-            usr_d = usr_d + h * u_h
-            remaining -= h
-            if remaining <= 1e-12:
-                break
-        else:  # out of sub-steps: finish the step with the last rate
-            X = X + remaining * u.reshape(-1, 2)
-            usr_d = usr_d + remaining * u_h
-        u, usr, feedback, log_norm, grad, values = first
-        # Anti-windup of eq. (10): where the path cannot follow (the length task, an arena edge), usr_d
-        # would run on under a held command, metres ahead of the point, and a reversal would take seconds
-        # to unwind. Kept within user_leash of the point; at k_user·leash ≥ point_rate_max the pull is
-        # already at its cap there, so the leash costs no speed, only the wind-up.
-        gap = usr_d - usr
-        dist = float(np.hypot(gap[0], gap[1]))
-        if dist > c.user_leash:
-            usr_d = usr + gap * (c.user_leash / dist)
-        new_state = replace(state, control_points=X, usr_desired=usr_d)
+        X, usr_d, first, cap_task, cap_scale, substeps, finite, inputs = kernel.control_step(
+            np.ascontiguousarray(state.control_points, dtype=np.float64),
+            np.asarray(state.usr_desired, dtype=np.float64), self._signals(q_hat, u_h, q_hat_dot),
+            np.ascontiguousarray(P_inv, dtype=np.float64), float(state.s), float(dt), condition.cg_task,
+            self._basis_pair, self._sensor, self._params,
+        )
+        if not finite:
+            raise ValueError("the Constructibility Gramian is not positive definite (is P positive definite?)")
+        new_state = ControllerState(X, state.s, usr_d, np.array(inputs))
+        values = first.values
         out = ControlOutput(
-            u_c=u,
-            usr=usr,
-            feedback=feedback,
-            log_schatten=float(log_norm),
-            gradient=grad,
+            u_c=first.u,
+            usr=first.usr,
+            feedback=first.feedback,
+            log_schatten=float(first.log_norm),
+            gradient=first.grad,
             task_values=(values[0:3], values[3:4], values[4:5], values[5:7]),
-            loop_length=float(values[4] + c.length_desired),
+            loop_length=float(values[4] + self.config.length_desired),
+            cap_task=int(cap_task),
+            cap_scale=float(cap_scale),
+            substeps=int(substeps),
         )
         return new_state, out

@@ -11,6 +11,11 @@ with the SVD J_k N_{k−1} = U Σ V_kᵀ. Pseudo-inverse rule:
   higher tasks do not change (tested to 1e-9);
 * the task velocity uses selectively damped inverse singular values σ/(σ² + λ²), with
   λ² = λ_max² (1 − (σ/σ₀)²) for σ < σ₀ and 0 otherwise: exact away from a singularity, bounded near it.
+  (rank_eps, σ₀ = sigma0 and λ_max = lambda_max are fields of
+  :class:`experiment.control.controller.ControllerConfig`, defaults 1e-9, 1e-3, 1e-2.)
+
+Each level's increment ᵏu − ᵏ⁻¹u lies in the range of N_{k−1}, so scaling it (or any lower one) leaves the
+rates of the tasks above it unchanged: :mod:`experiment.control.saturation` bounds the speed that way.
 Compiled with numba: the stack runs in every step of a 1 kHz loop.
 """
 
@@ -22,10 +27,12 @@ from numba import njit
 
 @njit(cache=True)
 def _prioritized(J_all, targets, sizes, rank_eps, sigma0, lambda_max):
+    """u, N_K, N_{K−1} and the increments ᵏu − ᵏ⁻¹u of every level (K, n), highest priority first."""
     n = J_all.shape[1]
     u = np.zeros(n)
     N = np.eye(n)
     N_prev = np.eye(n)
+    increments = np.zeros((sizes.shape[0], n))
     row = 0
     for k in range(sizes.shape[0]):
         N_prev = N.copy()
@@ -40,10 +47,11 @@ def _prioritized(J_all, targets, sizes, rank_eps, sigma0, lambda_max):
             gain = s / (s * s + lam2) if s > 0.0 else 0.0
             coef = gain * (U[:, i] @ err)
             u += coef * Vt[i]
+            increments[k] += coef * Vt[i]
             if s > rank_eps:
                 N -= np.outer(Vt[i], Vt[i])
         row += m
-    return u, N, N_prev
+    return u, N, N_prev, increments
 
 
 def prioritized_solution(
@@ -58,4 +66,5 @@ def prioritized_solution(
     J_all = np.ascontiguousarray(np.concatenate(jacobians, axis=0), dtype=np.float64)
     targets = np.ascontiguousarray(np.concatenate(desired_rates), dtype=np.float64)
     sizes = np.array([j.shape[0] for j in jacobians], dtype=np.int64)
-    return _prioritized(J_all, targets, sizes, float(rank_eps), float(sigma0), float(lambda_max))
+    u, N, N_prev, _ = _prioritized(J_all, targets, sizes, float(rank_eps), float(sigma0), float(lambda_max))
+    return u, N, N_prev

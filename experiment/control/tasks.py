@@ -13,6 +13,12 @@ Every task i gives its value ᶦo, its Jacobian J_i = ∂ᶦo/∂x_c (rows × 2N
    point on the path ⁴o = γ(s_t + s̃) − usr_d (drift γ'(s_t + s̃) − u_h), s̃ a loop-parameter offset; or
    centroid ⁴o = ∫γ v ds / ∫v ds − usr_d (the arc-length centroid; the paper's printed fraction is garbled).
 
+Near the flatness singularity v → 0 every division by v (or v²) uses max(v, v_guard) instead
+(``ControllerConfig.v_guard``): the regularity task keeps v above v_min, but a burst can still bring a
+sample close to 0 (one `infrastructure_monitoring` trial reached v < 1 mm/s), and an unbounded Jacobian
+there swamps the stack. Above v_guard the guard changes nothing, bit for bit; v_guard = 0 (the default,
+as the logs made before it) divides by v itself.
+
 The functions are compiled with numba (they run in every step of a 1 kHz loop); they are plain array
 code and are tested against finite differences.
 """
@@ -49,11 +55,12 @@ def xy_jacobian(b: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def state_coherency(
-    X: np.ndarray, b0: np.ndarray, b1: np.ndarray, b2: np.ndarray, q_hat: np.ndarray, q_hat_dot: np.ndarray
+    X: np.ndarray, b0: np.ndarray, b1: np.ndarray, b2: np.ndarray, q_hat: np.ndarray, q_hat_dot: np.ndarray,
+    v_guard: float,
 ) -> TaskTerms:
     """Task 1 (eq. 8) at the basis rows b0, b1, b2 of the current parameter s_t."""
     p, d1, d2 = b0 @ X, b1 @ X, b2 @ X
-    v2 = d1[0] * d1[0] + d1[1] * d1[1]
+    v2 = max(d1[0] * d1[0] + d1[1] * d1[1], v_guard * v_guard)
     theta = np.arctan2(d1[1], d1[0])
     omega = (d2[1] * d1[0] - d1[1] * d2[0]) / v2
     value = np.array([p[0] - q_hat[0], p[1] - q_hat[1], _wrap(theta - q_hat[2])])
@@ -67,13 +74,13 @@ def state_coherency(
 
 
 @njit(cache=True)
-def regularity_potential(v: np.ndarray, v_min: float) -> tuple[np.ndarray, np.ndarray]:
-    """𝒰(v) and d𝒰/dv, elementwise."""
+def regularity_potential(v: np.ndarray, v_min: float, v_guard: float) -> tuple[np.ndarray, np.ndarray]:
+    """𝒰(v) and d𝒰/dv, elementwise (1/v taken as 1/max(v, v_guard, 1e-9): finite at v = 0)."""
     pot = np.zeros_like(v)
     dpot = np.zeros_like(v)
     for k in range(v.size):
         if v[k] < v_min:
-            inv = 1.0 / max(v[k], 1e-9)
+            inv = 1.0 / max(v[k], v_guard, 1e-9)
             gap = inv - 1.0 / v_min
             pot[k] = 0.5 * gap * gap
             dpot[k] = -gap * inv * inv
@@ -81,17 +88,21 @@ def regularity_potential(v: np.ndarray, v_min: float) -> tuple[np.ndarray, np.nd
 
 
 @njit(cache=True)
-def flatness_regularity(B1: np.ndarray, d1: np.ndarray, v: np.ndarray, ds: float, v_min: float) -> TaskTerms:
+def flatness_regularity(
+    B1: np.ndarray, d1: np.ndarray, v: np.ndarray, ds: float, v_min: float, v_guard: float
+) -> TaskTerms:
     """Task 2 (eq. 9): U = Σ Δs 𝒰(v_k); J₂ = Σ Δs 𝒰'(v_k) (γ'_k/v_k)ᵀ B1_k (all zero when inactive)."""
-    pot, dpot = regularity_potential(v, v_min)
-    g = B1.T @ (d1 * (ds * dpot / v)[:, None])
+    pot, dpot = regularity_potential(v, v_min, v_guard)
+    g = B1.T @ (d1 * (ds * dpot / np.maximum(v, v_guard))[:, None])
     return TaskTerms(np.array([ds * pot.sum()]), g.reshape(1, -1), np.zeros(1))
 
 
 @njit(cache=True)
-def loop_length(B1: np.ndarray, d1: np.ndarray, v: np.ndarray, ds: float, length_desired: float) -> TaskTerms:
+def loop_length(
+    B1: np.ndarray, d1: np.ndarray, v: np.ndarray, ds: float, length_desired: float, v_guard: float
+) -> TaskTerms:
     """Task 3: ³o = Σ Δs v_k − L_d; J₃ = Σ Δs (γ'_k/v_k)ᵀ B1_k."""
-    g = B1.T @ (d1 * (ds / v)[:, None])
+    g = B1.T @ (d1 * (ds / np.maximum(v, v_guard))[:, None])
     return TaskTerms(np.array([ds * v.sum() - length_desired]), g.reshape(1, -1), np.zeros(1))
 
 
@@ -106,7 +117,7 @@ def point_on_path(
 @njit(cache=True)
 def centroid(
     B0: np.ndarray, B1: np.ndarray, p: np.ndarray, d1: np.ndarray, v: np.ndarray, ds: float,
-    usr_desired: np.ndarray, u_h: np.ndarray,
+    usr_desired: np.ndarray, u_h: np.ndarray, v_guard: float,
 ) -> TaskTerms:
     """Task 4, centroid: c = Σ γ_k v_k / Σ v_k − usr_d.
 
@@ -117,7 +128,7 @@ def centroid(
     c = (ds * (v @ p)) / S
     n = B0.shape[1]
     J = np.empty((2, 2 * n))
-    u_dir = d1 / v[:, None]
+    u_dir = d1 / np.maximum(v, v_guard)[:, None]
     wv = B0.T @ ((ds / S) * v)
     for a in range(2):
         g = B1.T @ (u_dir * ((ds / S) * (p[:, a] - c[a]))[:, None])
