@@ -18,6 +18,7 @@ One control step of dt (the protocol's control rate), simulated time t → t + d
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -30,17 +31,14 @@ from experiment import build_id
 from experiment.control.conditions import Condition, get_condition
 from experiment.control.controller import Controller
 from experiment.control.ekf import lambda_min_information
-from experiment.devices import InputDevice
+from experiment.devices.base import DeviceDataError, DeviceFaultError, InputDevice, TrialAborted
+from experiment.live import LiveLoop
 from experiment.log import format as lf
-from experiment.log.recording import TrialWriter
+from experiment.log.writer import TrialWriter
 from experiment.operators.model import Observation
 from experiment.protocol import Protocol
 from experiment.world.plant import advance, initial_state
 from experiment.world.scenarios import MonitoringState, PowerGridState
-
-
-class DeviceDataError(ValueError):
-    """An input device delivered something that is not a command; the trial stops (its file is kept)."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +59,7 @@ class TrialResult:
     steps: int
     wall_seconds: float
     lambda_series: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    timing: dict | None = None  # a paced trial's own timing (experiment.live.LiveLoop.summary)
 
     @property
     def realtime_factor(self) -> float:
@@ -117,6 +116,98 @@ def _scene(t_ns, protocol, scenario_state, ctrl, state, usr, arrow, full: bool) 
     return lf.scene_update(t_ns, *ents)
 
 
+@dataclass
+class _Tally:
+    """The running sums behind the outcome's metrics."""
+
+    lam: np.ndarray
+    err_sum: float = 0.0
+    effort: float = 0.0
+    path_len: float = 0.0
+
+    def add(self, k: int, state, u_h: np.ndarray, true_prev: np.ndarray, dt: float) -> None:
+        self.lam[k - 1] = lambda_min_information(state.ekf.P)
+        self.err_sum += float(np.hypot(*(state.q_true[:2] - state.ekf.q[:2])))
+        self.effort += float(np.hypot(*u_h)) * dt
+        if k > 1:  # between logged poses (the first logged pose is after step 1), as the analysis measures it
+            self.path_len += float(np.hypot(*(state.q_true[:2] - true_prev[:2])))
+
+
+def _outcome(protocol: Protocol, condition: Condition, scen, k: int, dt: float, tally: _Tally, ended_by: str,
+             completion: float | None) -> dict:
+    """The /trial/outcome payload (call after ``scen.finish()``)."""
+    summary = scen.summary()
+    ct = protocol.time_limit if completion is None else float(completion)
+    outcome = {
+        "scenario": protocol.scenario,
+        "condition": condition.name,
+        "completed": ended_by in ("completed", "operator"),
+        "ended_by": ended_by,
+        "completion_time_s": ct,
+        "time_limit_s": protocol.time_limit,
+        "completion_time_normalized": min(ct / protocol.time_limit, 1.0),
+        "duration_s": k * dt,
+        "lambda_min_info_mean": float(tally.lam[:k].mean()) if k else float("nan"),
+        "estimation_error_mean_m": tally.err_sum / max(k, 1),
+        "path_length_m": tally.path_len,
+        "operator_effort": tally.effort,
+    }
+    if isinstance(scen, PowerGridState):
+        outcome["switches_activated"] = int(summary["switches_activated"])
+        outcome["estimated_passes_without_activation"] = int(summary["estimated_passes_without_activation"])
+    else:
+        for key in ("tiles_real", "tiles_estimated", "tile_difference"):
+            outcome[key] = int(summary[key])
+    return outcome
+
+
+def _write_step(writer: TrialWriter, t_ns: int, state, ctrl: Controller, condition: Condition, lam: float,
+                u_h: np.ndarray, device_name: str, shown_force: np.ndarray, ended: bool) -> None:
+    """The per-step topics (poses, covariance, the operator's command, the controller's state)."""
+    q, qh, o = state.q_true, state.ekf.q, state.last_output
+    writer.write(lf.TOPIC_TRUTH_POSE, t_ns, lf.pose_in_frame(t_ns, q[0], q[1], q[2]))
+    writer.write(lf.TOPIC_ESTIMATE_POSE, t_ns, lf.pose_in_frame(t_ns, qh[0], qh[1], qh[2]))
+    writer.write(lf.TOPIC_COVARIANCE, t_ns, lf.covariance(state.ekf.P, lam))
+    writer.write(lf.TOPIC_OPERATOR_COMMAND, t_ns, lf.operator_command(u_h, device_name, shown_force, ended))
+    writer.write(lf.TOPIC_CONTROLLER_STATE, t_ns, lf.controller_state(
+        s=state.ctrl.s, usr=o.usr, usr_desired=state.ctrl.usr_desired, feedback=o.feedback,
+        feedback_mode=condition.feedback, schatten_norm=math.exp(o.log_schatten),
+        v=state.last_inputs[0], omega=state.last_inputs[1], loop_length=o.loop_length))
+
+
+def _write_events(writer: TrialWriter, t_ns: int, events) -> None:
+    for ev in events:
+        writer.write(lf.TOPIC_TASK_EVENTS, t_ns, lf.task_event(ev.kind, ev.index, ev.by, ev.x, ev.y))
+        what = "switch" if ev.kind == "switch_activated" else "tile"
+        writer.write(lf.TOPIC_EVENTS, t_ns, lf.log_message(
+            t_ns, "INFO", f"{what} {ev.index} {ev.kind.split('_')[1]} by the {ev.by} robot", what))
+    if events:
+        writer.event_flush()
+
+
+def _end_device(device: InputDevice) -> None:
+    """The trial ended normally: a live device ramps its force out (before it is closed)."""
+    end = getattr(device, "end_trial", None)
+    if callable(end):
+        end()
+
+
+def _mark_stopped(writer: TrialWriter | None, exc: BaseException, outcome: Callable[[str], dict], t_ns: int,
+                  live: LiveLoop | None) -> None:
+    """A trial stopped by a device fault, a stall or the experimenter: say so on /events and in the outcome
+    (``ended_by`` the kind, ``reason`` the message), then keep the file as ``.partial``."""
+    if writer is None:
+        return
+    kind = "aborted" if isinstance(exc, TrialAborted) else exc.kind
+    try:
+        writer.write(lf.TOPIC_EVENTS, t_ns, lf.log_message(t_ns, "ERROR", f"trial stopped ({kind}): {exc}", "trial"))
+        if live is not None:
+            writer.write(lf.TOPIC_LIVE_TIMING, t_ns, live.report())
+        writer.write(lf.TOPIC_OUTCOME, t_ns, {**outcome(kind), "reason": str(exc)})
+    finally:
+        writer.abort(f"{kind}: {exc}")
+
+
 def run_trial(
     protocol: Protocol,
     condition: Condition | str,
@@ -128,8 +219,16 @@ def run_trial(
     progress: Callable[[float, float], None] | None = None,
     wall_clock_start: str | None = None,
     fsync: bool = True,
+    pause_prompt: Callable[[str], str] | None = None,
 ) -> TrialResult:
-    """Run one trial; write it to ``out`` (an ``.mcap`` path, never overwritten) when given."""
+    """Run one trial; write it to ``out`` (an ``.mcap`` path, never overwritten) when given.
+
+    A paced device runs under a :class:`~experiment.live.LiveLoop` (wall-clock pacing, /live/timing,
+    Ctrl-C pauses and asks ``pause_prompt``). A device fault, a stall or an abort by the experimenter ends
+    the trial with its file kept as ``.partial`` and marked (see :func:`_mark_stopped`); the exception
+    (:class:`~experiment.devices.base.DeviceFaultError`, :class:`~experiment.devices.base.TrialAborted`) is
+    raised on.
+    """
     condition = get_condition(condition) if isinstance(condition, str) else condition
     ctrl = Controller(protocol.controller)
     plant = protocol.plant
@@ -154,118 +253,93 @@ def run_trial(
             counterfactual_of=info.counterfactual_of,
         )
         writer = TrialWriter(Path(out), md, fsync=fsync)
-    lam = np.empty(n_max)
-    err_sum = effort = path_len = 0.0
+    tally = _Tally(np.empty(n_max))
     ended_by = "time_limit"
     completion = None
+    live = LiveLoop(dt, device, prompt=pause_prompt) if device.paced else None
     wall0 = time.perf_counter()
     k = 0
     try:
-        if writer is not None:
-            writer.write(lf.TOPIC_TASK_EVENTS, 0, lf.task_event("trial_started", by=""))
-            writer.write(lf.TOPIC_EVENTS, 0, lf.log_message(0, "INFO", f"trial started: {protocol.scenario}, "
-                                                            f"condition {condition.name}", "trial"))
-            writer.write(lf.TOPIC_SCENE, 0, _scene(0, protocol, scen, ctrl, state, usr, arrow, True))
-        while k < n_max:
-            if device.paced:
-                lag = wall0 + k * dt - time.perf_counter()
-                if lag > 0:
-                    time.sleep(lag)
-            obs = Observation.build(state.t, dt, state.ekf.q.copy(), usr, ctrl.path_samples(state.ctrl),
-                                    scen.display(), arrow, force)
-            cmd = device.read(obs)
-            u_h = np.asarray(cmd.u_h, dtype=float)
-            if u_h.shape != (2,) or not np.all(np.isfinite(u_h)):
-                raise DeviceDataError(f"device {device.name!r} gave the command u_h = {u_h.tolist()!r} at t = "
-                                      f"{state.t:.3f} s: expected two finite numbers (m/s)")
-            shown_force = np.zeros(2) if force is None else force
-            true_prev, est_prev = state.q_true.copy(), state.ekf.q.copy()
-            advance(ctrl, plant, state, u_h, condition, rng)
-            k += 1
-            o = state.last_output
-            usr, feedback = o.usr, o.feedback
-            arrow, force = rendered_feedback(protocol, condition, feedback)
-            if force is not None:
-                device.render_force(force)
-            events = scen.step(state.t, true_prev[:2], state.q_true[:2], est_prev[:2], state.ekf.q[:2])
-            lam[k - 1] = lambda_min_information(state.ekf.P)
-            err_sum += float(np.hypot(*(state.q_true[:2] - state.ekf.q[:2])))
-            effort += float(np.hypot(*u_h)) * dt
-            if k > 1:  # between logged poses (the first logged pose is after step 1), as the analysis measures it
-                path_len += float(np.hypot(*(state.q_true[:2] - true_prev[:2])))
-            t_ns = int(round(state.t * 1e9))
+        with live if live is not None else contextlib.nullcontext():
             if writer is not None:
-                q, qh = state.q_true, state.ekf.q
-                writer.write(lf.TOPIC_TRUTH_POSE, t_ns, lf.pose_in_frame(t_ns, q[0], q[1], q[2]))
-                writer.write(lf.TOPIC_ESTIMATE_POSE, t_ns, lf.pose_in_frame(t_ns, qh[0], qh[1], qh[2]))
-                writer.write(lf.TOPIC_COVARIANCE, t_ns, lf.covariance(state.ekf.P, lam[k - 1]))
-                writer.write(lf.TOPIC_OPERATOR_COMMAND, t_ns, lf.operator_command(
-                    u_h, device.name, shown_force, cmd.ended))
-                writer.write(lf.TOPIC_CONTROLLER_STATE, t_ns, lf.controller_state(
-                    s=state.ctrl.s, usr=usr, usr_desired=state.ctrl.usr_desired, feedback=feedback,
-                    feedback_mode=condition.feedback, schatten_norm=math.exp(o.log_schatten),
-                    v=state.last_inputs[0], omega=state.last_inputs[1], loop_length=o.loop_length))
-                if k % path_every == 0:
-                    writer.write(lf.TOPIC_PATH, t_ns, lf.path(state.ctrl.control_points, ctrl.path_samples(state.ctrl)))
-                if k % scene_every == 0 or events:
-                    writer.write(lf.TOPIC_SCENE, t_ns, _scene(t_ns, protocol, scen, ctrl, state, usr, arrow,
-                                                              k % static_every == 0))
-                for ev in events:
-                    writer.write(lf.TOPIC_TASK_EVENTS, t_ns, lf.task_event(ev.kind, ev.index, ev.by, ev.x, ev.y))
-                    what = "switch" if ev.kind == "switch_activated" else "tile"
-                    writer.write(lf.TOPIC_EVENTS, t_ns, lf.log_message(
-                        t_ns, "INFO", f"{what} {ev.index} {ev.kind.split('_')[1]} by the {ev.by} robot", what))
-                if events:
-                    writer.event_flush()
-            if progress is not None and k % 200 == 0:
-                progress(state.t, protocol.time_limit)
-            if isinstance(scen, PowerGridState) and scen.completed:
-                ended_by, completion = "completed", scen.completion_time
-                break
-            if cmd.ended and isinstance(scen, MonitoringState):
-                scen.end(state.t)
-                ended_by, completion = "operator", state.t
+                writer.write(lf.TOPIC_TASK_EVENTS, 0, lf.task_event("trial_started", by=""))
+                writer.write(lf.TOPIC_EVENTS, 0, lf.log_message(0, "INFO", f"trial started: {protocol.scenario}, "
+                                                                f"condition {condition.name}", "trial"))
+                writer.write(lf.TOPIC_SCENE, 0, _scene(0, protocol, scen, ctrl, state, usr, arrow, True))
+            while k < n_max:
+                if live is not None:
+                    live.before_step(k, state.t)
+                obs = Observation.build(state.t, dt, state.ekf.q.copy(), usr, ctrl.path_samples(state.ctrl),
+                                        scen.display(), arrow, force)
+                cmd = device.read(obs)
+                u_h = np.asarray(cmd.u_h, dtype=float)
+                if u_h.shape != (2,) or not np.all(np.isfinite(u_h)):
+                    raise DeviceDataError(f"device {device.name!r} gave the command u_h = {u_h.tolist()!r} at t = "
+                                          f"{state.t:.3f} s: expected two finite numbers (m/s)", device=device.name)
+                shown_force = np.zeros(2) if force is None else force
+                true_prev, est_prev = state.q_true.copy(), state.ekf.q.copy()
+                advance(ctrl, plant, state, u_h, condition, rng)
+                k += 1
+                o = state.last_output
+                usr, feedback = o.usr, o.feedback
+                arrow, force = rendered_feedback(protocol, condition, feedback)
+                if force is not None:
+                    device.render_force(force)
+                if live is not None:
+                    live.after_step()
+                events = scen.step(state.t, true_prev[:2], state.q_true[:2], est_prev[:2], state.ekf.q[:2])
+                tally.add(k, state, u_h, true_prev, dt)
+                t_ns = int(round(state.t * 1e9))
                 if writer is not None:
-                    writer.write(lf.TOPIC_TASK_EVENTS, t_ns, lf.task_event("operator_ended", by="operator"))
-                break
+                    _write_step(writer, t_ns, state, ctrl, condition, tally.lam[k - 1], u_h, device.name,
+                                shown_force, cmd.ended)
+                    if k % path_every == 0:
+                        writer.write(lf.TOPIC_PATH, t_ns, lf.path(state.ctrl.control_points,
+                                                                  ctrl.path_samples(state.ctrl)))
+                    if k % scene_every == 0 or events:
+                        writer.write(lf.TOPIC_SCENE, t_ns, _scene(t_ns, protocol, scen, ctrl, state, usr, arrow,
+                                                                  k % static_every == 0))
+                    _write_events(writer, t_ns, events)
+                    if live is not None and live.report_due(k):
+                        writer.write(lf.TOPIC_LIVE_TIMING, t_ns, live.report())
+                if progress is not None and k % 200 == 0:
+                    progress(state.t, protocol.time_limit)
+                if isinstance(scen, PowerGridState) and scen.completed:
+                    ended_by, completion = "completed", scen.completion_time
+                    break
+                if cmd.ended and isinstance(scen, MonitoringState):
+                    scen.end(state.t)
+                    ended_by, completion = "operator", state.t
+                    if writer is not None:
+                        writer.write(lf.TOPIC_TASK_EVENTS, t_ns, lf.task_event("operator_ended", by="operator"))
+                    break
+            _end_device(device)
         scen.finish()
         duration = k * dt
+        t_ns = int(round(duration * 1e9))
         if ended_by == "time_limit" and writer is not None:
-            t_ns = int(round(duration * 1e9))
             writer.write(lf.TOPIC_TASK_EVENTS, t_ns, lf.task_event("time_limit", by=""))
-        summary = scen.summary()
-        ct = protocol.time_limit if completion is None else float(completion)
-        outcome = {
-            "scenario": protocol.scenario,
-            "condition": condition.name,
-            "completed": ended_by != "time_limit",
-            "ended_by": ended_by,
-            "completion_time_s": ct,
-            "time_limit_s": protocol.time_limit,
-            "completion_time_normalized": min(ct / protocol.time_limit, 1.0),
-            "duration_s": duration,
-            "lambda_min_info_mean": float(lam[:k].mean()) if k else float("nan"),
-            "estimation_error_mean_m": err_sum / max(k, 1),
-            "path_length_m": path_len,
-            "operator_effort": effort,
-        }
-        if isinstance(scen, PowerGridState):
-            outcome["switches_activated"] = int(summary["switches_activated"])
-            outcome["estimated_passes_without_activation"] = int(summary["estimated_passes_without_activation"])
-        else:
-            for key in ("tiles_real", "tiles_estimated", "tile_difference"):
-                outcome[key] = int(summary[key])
+        outcome = _outcome(protocol, condition, scen, k, dt, tally, ended_by, completion)
         if writer is not None:
-            t_ns = int(round(duration * 1e9))
+            if live is not None:
+                writer.write(lf.TOPIC_LIVE_TIMING, t_ns, live.report())
             writer.write(lf.TOPIC_OUTCOME, t_ns, outcome)
             writer.write(lf.TOPIC_EVENTS, t_ns, lf.log_message(t_ns, "INFO", f"trial ended: {ended_by}", "trial"))
             final = writer.close()
         else:
             final = None
+    except (DeviceFaultError, TrialAborted) as exc:
+        def stopped(kind: str) -> dict:
+            scen.finish()
+            return _outcome(protocol, condition, scen, k, dt, tally, kind, None)
+
+        _mark_stopped(writer, exc, stopped, int(round(k * dt * 1e9)), live)
+        raise
     except BaseException as exc:
         if writer is not None:
             writer.abort(f"{type(exc).__name__}: {exc}")
         raise
     finally:
         device.close()
-    return TrialResult(outcome, final, k, time.perf_counter() - wall0, lam[:k].copy())
+    timing = live.summary() if live is not None else None
+    return TrialResult(outcome, final, k, time.perf_counter() - wall0, tally.lam[:k].copy(), timing)

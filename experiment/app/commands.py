@@ -29,16 +29,40 @@ def _fmt_outcome(o: dict) -> list[str]:
     return lines
 
 
+def device_options(pairs: list[str] | None) -> dict[str, str]:
+    """``--device-option KEY=VALUE`` pairs as a dict."""
+    out: dict[str, str] = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"--device-option expects KEY=VALUE, got {pair!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _trial_device(args: argparse.Namespace, protocol):
+    """The input device of ``navstudy trial``: the simulated participant, or a live (handle) device."""
+    from experiment.devices import SimulatedDevice
+    from experiment.devices.live import open_live_device
+    from experiment.devices.mapping import device_config
+    from experiment.operators.population import sample_operator_params
+
+    if args.operator == "simulated":
+        params = sample_operator_params(args.seed if args.participant_seed is None else args.participant_seed)
+        return SimulatedDevice(params, "power_grid" if protocol.scenario == "power_grid" else "monitoring",
+                               args.seed ^ 0x5EED, paced=args.paced)
+    return open_live_device(args.operator, device_config(protocol), device_options(args.device_option))
+
+
 def cmd_trial(args: argparse.Namespace) -> int:
     from experiment.control.conditions import CONDITIONS
-    from experiment.devices import DRIVERS, SimulatedDevice, unknown_device_message
-    from experiment.operators.population import sample_operator_params
+    from experiment.devices import DeviceFaultError, TrialAborted, drivers, unknown_device_message
     from experiment.protocol import ProtocolError, load_protocol
-    from experiment.trial import DeviceDataError, TrialInfo, run_trial
+    from experiment.trial import TrialInfo, run_trial
 
     if args.condition not in CONDITIONS:
         raise UserError(f"unknown condition {args.condition!r}; the conditions are {', '.join(CONDITIONS)}")
-    if args.operator not in DRIVERS or args.operator == "replay":
+    if args.operator not in drivers() or args.operator == "replay":
         raise UserError(unknown_device_message(args.operator) + " (replay: use navstudy replay)")
     try:
         protocol = load_protocol(args.protocol or args.scenario)
@@ -53,14 +77,15 @@ def cmd_trial(args: argparse.Namespace) -> int:
     while (out_dir / f"{stem}_a{attempt}.mcap").exists() or (out_dir / f"{stem}_a{attempt}.mcap.partial").exists():
         attempt += 1  # never overwrite: a re-run is a new attempt
     path = out_dir / f"{stem}_a{attempt}.mcap"
-    params = sample_operator_params(args.seed if args.participant_seed is None else args.participant_seed)
-    dev = SimulatedDevice(params, "power_grid" if protocol.scenario == "power_grid" else "monitoring",
-                          args.seed ^ 0x5EED, paced=args.paced)
+    dev = _trial_device(args, protocol)
     try:
         result = run_trial(protocol, args.condition, args.seed, dev, out=path,
                            info=TrialInfo(args.pseudonym, attempt))
-    except DeviceDataError as exc:
+    except DeviceFaultError as exc:
         raise UserError(f"{exc}; what was recorded is kept in {path}.partial") from None
+    except TrialAborted as exc:
+        print(f"navstudy trial: {exc}; what was recorded is kept in {path}.partial", file=sys.stderr)
+        return 130
     if args.json:
         print(json.dumps({**result.outcome, "file": str(result.path)}, indent=2))
     else:
@@ -69,6 +94,35 @@ def cmd_trial(args: argparse.Namespace) -> int:
             print("  " + line)
         print(f"file: {result.path} ({result.path.stat().st_size / 1e6:.2f} MB, "
               f"{result.wall_seconds:.1f} s wall, {result.realtime_factor:.0f}× real time)")
+    return 0
+
+
+def cmd_devices(args: argparse.Namespace) -> int:
+    """``navstudy devices``: every driver, and whether it can open here."""
+    from experiment.devices.registry import drivers, shadowed_entry_points, unknown_device_message
+
+    found = drivers()
+    if args.device is not None and args.device not in found:
+        raise UserError(unknown_device_message(args.device, list(found)))
+    names = [args.device] if args.device is not None else list(found)
+    opts = device_options(args.device_option)
+    rows = []
+    for name in names:
+        spec = found[name]
+        probe = spec.probe(opts if args.device is not None else {})
+        ok = probe.available and not spec.error
+        rows.append({"name": name, "kind": spec.kind, "available": ok, "detail": spec.error or probe.detail,
+                     "summary": spec.summary, "origin": spec.origin})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    w = max(len(r["name"]) for r in rows)
+    for r in rows:
+        origin = "" if r["origin"] == "built-in" else f" [{r['origin']}]"
+        print(f"{r['name']:<{w}}  {'yes' if r['available'] else 'no ':<3}  {r['summary']}{origin}")
+        print(f"{'':<{w}}       {r['detail']}")
+    for ep in shadowed_entry_points():
+        print(f"note: the entry point {ep} has a built-in driver's name and is ignored")
     return 0
 
 
@@ -126,7 +180,8 @@ def cmd_session(args: argparse.Namespace) -> int:
 
     def factory(study, a):
         try:
-            return make_trial_runner(study, a.device, paced=a.device != "simulated" or a.paced)
+            return make_trial_runner(study, a.device, paced=a.device != "simulated" or a.paced,
+                                     device_options=device_options(a.device_option))
         except StudyRunError as exc:
             raise UserError(str(exc)) from None
 
@@ -169,7 +224,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("trial", help="run one trial and write its MCAP file")
     p.add_argument("--scenario", required=True, choices=["power_grid", "infrastructure_monitoring"])
     p.add_argument("--condition", required=True, metavar="C", help="N, CG-N, CG-V or CG-H")
-    p.add_argument("--operator", default="simulated", metavar="DEVICE", help="input device driver (default simulated)")
+    p.add_argument("--operator", "--device", dest="operator", default="simulated", metavar="DEVICE",
+                   help="input device driver (default simulated; navstudy devices lists them)")
+    p.add_argument("--device-option", action="append", metavar="KEY=VALUE",
+                   help="an option of the device driver, e.g. port=47800 (udp) or library=PATH (omega6)")
     p.add_argument("--seed", type=int, default=0, help="the trial seed (plant noise and operator noise)")
     p.add_argument("--participant-seed", type=int, help="draws the simulated participant (default: --seed)")
     p.add_argument("--protocol", metavar="FILE", help="a protocol file (default: the shipped one of the scenario)")
@@ -181,9 +239,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("session", help="run (or resume) a participant's counterbalanced session")
     add_session_arguments(p)
-    p.add_argument("--device", default="simulated", help="input device driver (default simulated)")
+    p.add_argument("--device", default="simulated", help="input device driver (default simulated; navstudy devices)")
+    p.add_argument("--device-option", action="append", metavar="KEY=VALUE",
+                   help="an option of the device driver, e.g. port=47800 (udp) or library=PATH (omega6)")
     p.add_argument("--paced", action="store_true", help="pace a simulated operator to the wall clock")
     p.set_defaults(func=cmd_session)
+
+    p = sub.add_parser("devices", help="the input-device drivers, and whether each can open here")
+    p.add_argument("--device", metavar="NAME", help="check only this driver (with its --device-option values)")
+    p.add_argument("--device-option", action="append", metavar="KEY=VALUE", help="an option of that driver")
+    p.add_argument("--json", action="store_true", help="print the list as JSON")
+    p.set_defaults(func=cmd_devices)
 
     p = sub.add_parser("export", help="tidy CSVs (one row per trial, one per questionnaire answer) for JASP/R/SPSS")
     p.add_argument("data", type=Path, metavar="DATA", help="the study's data folder")

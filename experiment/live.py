@@ -1,0 +1,169 @@
+"""The live loop: a trial paced to the wall clock, timing itself, paused by Ctrl-C.
+
+:class:`LiveLoop` is what :func:`experiment.trial.run_trial` adds for a paced device. Before control
+step k it waits until ``wall0 + k·dt`` (``wall0`` the wall time of the first step); a step that starts
+more than one period late is an *overrun* and the schedule is re-based (simulated time never jumps).
+It measures, per step, the *latency* (step start → the force handed to the device) and the *jitter*
+(|time between two step starts − dt|), and reports them with the device thread's tick period once a
+second of simulated time on ``/live/timing`` (:data:`experiment.log.format.TOPIC_LIVE_TIMING`).
+
+Ctrl-C during a trial does not kill it: the force goes to zero at once, the loop stops stepping and
+asks "[r]esume or [a]bort?" (a second Ctrl-C, or end of input, is abort). Resume ramps the force in again
+and re-bases the schedule (the pause is not counted as jitter); abort raises
+:class:`~experiment.devices.base.TrialAborted`, the trial loop marks the file and keeps it.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from experiment.devices.base import TrialAborted
+
+Prompt = Callable[[str], str]
+
+
+def _ms(samples: list[float]) -> tuple[float, float, float]:
+    if not samples:
+        return 0.0, 0.0, 0.0
+    a = np.asarray(samples) * 1e3
+    return float(np.median(a)), float(np.percentile(a, 99)), float(a.max())
+
+
+class LiveLoop:
+    """Paces a trial loop of step ``dt`` to the wall clock for ``device`` (module docstring)."""
+
+    def __init__(self, dt: float, device, *, prompt: Prompt | None = None,
+                 clock: Callable[[], float] = time.perf_counter, report_every_s: float = 1.0):
+        self.dt = float(dt)
+        self.device = device
+        self.prompt = prompt or input
+        self.clock = clock
+        self.every = max(1, int(round(report_every_s / self.dt)))
+        self.latency: list[float] = []
+        self.jitter: list[float] = []
+        self.overruns = 0
+        self.paused_s = 0.0
+        self._mark = (0, 0, 0)  # (latency, jitter, overruns) counts at the last report
+        self._wall0: float | None = None
+        self._first: float | None = None
+        self._last_start: float | None = None
+        self._step_start = 0.0
+        self._interrupted = threading.Event()
+        self._old_handler = None
+
+    # -- Ctrl-C ------------------------------------------------------------------------------------
+
+    def __enter__(self) -> LiveLoop:
+        if threading.current_thread() is threading.main_thread():
+            self._old_handler = signal.signal(signal.SIGINT, self._on_sigint)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._old_handler is not None:
+            signal.signal(signal.SIGINT, self._old_handler)
+            self._old_handler = None
+
+    def _on_sigint(self, signum, frame) -> None:
+        pause = getattr(self.device, "pause", None)
+        if callable(pause):
+            pause()  # force zero from the device thread's next tick, before anything else
+        self._interrupted.set()
+
+    def _ask(self, t: float) -> str:
+        question = (f"\npaused at t = {t:.1f} s (the force is off): [r]esume or [a]bort the trial? ")
+        saved = signal.signal(signal.SIGINT, signal.default_int_handler) if self._old_handler is not None else None
+        try:
+            while True:
+                try:
+                    answer = self.prompt(question).strip().lower()
+                except (EOFError, KeyboardInterrupt):
+                    return "abort"
+                if answer in ("r", "resume"):
+                    return "resume"
+                if answer in ("a", "abort"):
+                    return "abort"
+        finally:
+            if saved is not None:
+                signal.signal(signal.SIGINT, saved)
+
+    def _pause(self, t: float) -> None:
+        self._interrupted.clear()
+        began = self.clock()
+        if self._ask(t) == "abort":
+            raise TrialAborted(f"the experimenter aborted the trial at t = {t:.3f} s (Ctrl-C, then abort)")
+        resume = getattr(self.device, "resume", None)
+        if callable(resume):
+            resume()
+        self.paused_s += self.clock() - began
+        self._wall0 = self._last_start = None  # re-base: the pause is neither lateness nor jitter
+
+    # -- pacing ------------------------------------------------------------------------------------
+
+    def before_step(self, k: int, t: float) -> None:
+        """Wait for step ``k`` (``k`` steps done, simulated time ``t``); pause if Ctrl-C was pressed."""
+        if self._interrupted.is_set():
+            self._pause(t)
+        now = self.clock()
+        if self._wall0 is None:
+            self._wall0 = now - k * self.dt
+        if self._first is None:
+            self._first = now
+        lag = self._wall0 + k * self.dt - now
+        if lag > 0:
+            time.sleep(lag)
+            now = self.clock()
+        elif -lag > self.dt:  # more than a period behind: count it, and keep time from here
+            self.overruns += 1
+            self._wall0 = now - k * self.dt
+        if self._last_start is not None:
+            self.jitter.append(abs(now - self._last_start - self.dt))
+        self._last_start = self._step_start = now
+        if self._interrupted.is_set():  # Ctrl-C while waiting: before this step, not after it
+            self._pause(t)
+            self.before_step(k, t)
+
+    def after_step(self) -> None:
+        """The step's force is with the device: its latency is measured."""
+        self.latency.append(self.clock() - self._step_start)
+
+    def report_due(self, k: int) -> bool:
+        return k % self.every == 0
+
+    def report(self) -> dict:
+        """The /live/timing payload for the steps since the last report (and the device thread's ticks)."""
+        n_lat, n_jit, n_over = self._mark
+        lat = _ms(self.latency[n_lat:])
+        jit = _ms(self.jitter[n_jit:])
+        self._mark = (len(self.latency), len(self.jitter), self.overruns)
+        out = {
+            "wall_time_s": (self.clock() - self._first) if self._first is not None else 0.0,
+            "steps": len(self.latency) - n_lat,
+            "step_latency_ms_median": lat[0], "step_latency_ms_p99": lat[1], "step_latency_ms_max": lat[2],
+            "jitter_ms_median": jit[0], "jitter_ms_p99": jit[1], "jitter_ms_max": jit[2],
+            "overruns": self.overruns - n_over, "overruns_total": self.overruns, "paused_s_total": self.paused_s,
+        }
+        timing = getattr(self.device, "timing", None)
+        device = timing() if callable(timing) else {}
+        out.update({"device_rate_hz": 0.0, "device_ticks": 0, "device_period_us_median": 0.0,
+                    "device_period_us_p99": 0.0, "device_period_us_max": 0.0, "force_rendered_n": [0.0, 0.0, 0.0],
+                    **device})
+        return out
+
+    def summary(self) -> dict:
+        """The whole trial: jitter and latency percentiles (ms), overruns; the device thread's periods (µs)."""
+        lat, jit = _ms(self.latency), _ms(self.jitter)
+        out = {"steps": len(self.latency), "step_latency_ms_median": lat[0], "step_latency_ms_p99": lat[1],
+               "jitter_ms_median": jit[0], "jitter_ms_p99": jit[1], "jitter_ms_max": jit[2],
+               "overruns": self.overruns}
+        periods = getattr(self.device, "all_periods", None)
+        if callable(periods):
+            p = periods() * 1e6
+            if p.size:
+                out.update(device_period_us_median=float(np.median(p)), device_period_us_p99=float(
+                    np.percentile(p, 99)), device_period_us_max=float(p.max()), device_ticks=int(p.size))
+        return out
