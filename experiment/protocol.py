@@ -30,17 +30,13 @@ from dataclasses import dataclass
 from functools import cached_property
 from importlib import import_module
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
 
 import protocols
 from experiment.errors import UserError
-
-if TYPE_CHECKING:
-    from experiment.control.controller import ControllerConfig
-    from experiment.world.plant import PlantConfig
 
 # --- resource bounds (#14): a protocol beyond these is refused with the bound in the message -------------
 #: Longest trial, s (the paper's longest is 400 s).
@@ -475,23 +471,29 @@ class Protocol:
     def sha256(self) -> str:
         return hashlib.sha256(self.text.encode("utf-8")).hexdigest()
 
-    # Transitional: the loop layer's ``protocol.controller`` / ``protocol.plant``. They are built by
-    # experiment.world.configure, imported only when asked for (by the loop, never by the log or the
-    # analysis), so this module stays free of the controller and numba. Prefer calling
-    # experiment.world.configure.controller_config(protocol) / plant_config(protocol) directly.
+    # Transitional: the loop layer's ``protocol.controller`` / ``protocol.plant``, built by
+    # experiment.world.configure and imported only when asked for (by the loop, never by the log or the
+    # analysis), so that this module neither loads nor depends on the controller, the world or numba (the
+    # import-linter layers). Prefer experiment.world.configure.controller_config / plant_config(protocol).
     @cached_property
-    def controller(self) -> ControllerConfig:
+    def controller(self) -> Any:
+        """The :class:`experiment.control.controller.ControllerConfig` of this protocol."""
         return import_module("experiment.world.configure").controller_config(self)
 
     @cached_property
-    def plant(self) -> PlantConfig:
+    def plant(self) -> Any:
+        """The :class:`experiment.world.plant.PlantConfig` of this protocol."""
         return import_module("experiment.world.configure").plant_config(self)
 
     def with_time_limit(self, seconds: float) -> Protocol:
         """The same protocol with another ``[protocol] time_limit_s`` (its text rewritten, so the logged text,
         its hash and a replay agree with what ran)."""
         line = re.compile(r"^(\s*time_limit_s\s*=\s*)([^#\r\n]*?)([ \t]*(#.*)?)$", re.MULTILINE)
-        text, n = line.subn(lambda m: f"{m.group(1)}{float(seconds)!r}{m.group(3)}", self.text, count=1)
+        def value(m: re.Match) -> str:  # a comment after the value keeps its column where it can
+            new = repr(float(seconds))
+            return m.group(1) + (new.ljust(len(m.group(2))) if m.group(4) else new) + m.group(3)
+
+        text, n = line.subn(value, self.text, count=1)
         if n != 1:
             raise ProtocolError(f"{self.source}: no 'time_limit_s = …' line to rewrite")
         return parse_protocol(text, self.source)
@@ -517,15 +519,16 @@ def parse_protocol(text: str, source: str = "<protocol>") -> Protocol:
     return Protocol(config, text, source)
 
 
-def describe_errors(exc: ValidationError, root: type[BaseModel]) -> list[str]:
-    """One readable line per problem of a validation of ``root`` (``section.key: what was expected, got …``).
+def describe_errors(exc: ValidationError, root: type[BaseModel], section: str = "") -> list[str]:
+    """One readable line per problem of a validation of ``root`` (``section.key: what was expected, got …``);
+    ``section``: the TOML section ``root`` is (when it is one section, not the whole file).
 
     An error of a container that only repeats one of its items' (pydantic reports both) is left out.
     """
     errors = exc.errors(include_url=False)
     locs = [tuple(e["loc"]) for e in errors]
     lines = [
-        _describe(e, root)
+        _describe(e, root, (section,) if section else ())
         for e, loc in zip(errors, locs, strict=True)
         if not any(len(other) > len(loc) and other[: len(loc)] == loc for other in locs)
     ]
@@ -542,19 +545,21 @@ _TYPES = {
 }
 
 
-def _describe(error: dict[str, Any], root: type[BaseModel]) -> str:
+def _describe(error: dict[str, Any], root: type[BaseModel], prefix: tuple) -> str:
     loc, kind, ctx = tuple(error["loc"]), error["type"], error.get("ctx") or {}
+    where = _where(prefix + loc)
     cause = ctx.get("error")
     if isinstance(cause, _LocatedError):
-        return f"{_where(loc + tuple(cause.key.split('.')))}: {cause}"
+        return f"{_where(prefix + loc + tuple(cause.key.split('.')))}: {cause}"
     if kind == "extra_forbidden":
-        return _unknown(loc, root)
-    model, field = _field_at(root, loc)
+        return _unknown(loc, root, prefix)
+    field = _field_at(root, loc)
     if kind == "missing":
         if field is not None and isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel):
-            return f"[{loc[-1]}]: missing section"
+            needed = [k for k, f in field.annotation.model_fields.items() if f.is_required()]
+            return f"[{loc[-1]}]: missing section (its keys {', '.join(needed)} have no default)"
         note = f" ({field.description})" if field is not None and field.description else ""
-        return f"{_where(loc)}: missing{note}"
+        return f"{where}: missing{note}"
     if kind in _BOUNDS:
         name, sign = _BOUNDS[kind]
         expected = f"must be {sign} {_number(ctx[name])}"
@@ -563,10 +568,10 @@ def _describe(error: dict[str, Any], root: type[BaseModel]) -> str:
     elif kind == "literal_error":
         expected = f"must be {ctx['expected']}"
     elif kind == "value_error" and cause is not None:
-        return f"{_where(loc)}: {cause}"
+        return f"{where}: {cause}"
     else:
         expected = _TYPES.get(kind, error["msg"][:1].lower() + error["msg"][1:])
-    return f"{_where(loc)}: {expected}, got {_show(error['input'])}"
+    return f"{where}: {expected}, got {_show(error['input'])}"
 
 
 def _where(loc: tuple) -> str:
@@ -576,29 +581,27 @@ def _where(loc: tuple) -> str:
     return out
 
 
-def _field_at(root: type[BaseModel], loc: tuple) -> tuple[type[BaseModel] | None, Any]:
-    """The model holding the key at ``loc`` and the key's FieldInfo (None for an item of a list)."""
+def _field_at(root: type[BaseModel], loc: tuple) -> Any:
+    """The FieldInfo of the key at ``loc`` below ``root`` (None for an item of a list, or no such key)."""
     model: Any = root
     field = None
     for part in loc:
         if isinstance(part, int) or not (isinstance(model, type) and issubclass(model, BaseModel)):
-            return model, None
+            return None
         field = model.model_fields.get(part)
         if field is None:
-            return model, None
-        if part != loc[-1]:
-            model = field.annotation
-    return model, field
+            return None
+        model = field.annotation
+    return field
 
 
-def _unknown(loc: tuple, root: type[BaseModel]) -> str:
-    holder = _field_at(root, loc[:-1])[1] if len(loc) > 1 else None
-    model = root if len(loc) == 1 else getattr(holder, "annotation", None)
+def _unknown(loc: tuple, root: type[BaseModel], prefix: tuple) -> str:
+    model = root if len(loc) == 1 else getattr(_field_at(root, loc[:-1]), "annotation", None)
     keys = list(model.model_fields) if isinstance(model, type) and issubclass(model, BaseModel) else []
     if model is ProtocolConfig:
         return f"[{loc[-1]}]: unknown section; the sections are " + ", ".join(f"[{k}]" for k in keys)
-    table = f"[{loc[-2]}]" if len(loc) > 1 else "it"
-    return f"{_where(loc)}: unknown key; the keys of {table} are " + ", ".join(keys)
+    table = (prefix + loc)[-2] if len(prefix + loc) > 1 else "it"
+    return f"{_where(prefix + loc)}: unknown key; the keys of [{table}] are " + ", ".join(keys)
 
 
 def _length_expected(kind: str, ctx: dict, loc: tuple, field: Any) -> str:

@@ -1,17 +1,23 @@
-"""Rules of the two scenarios (experiment/scenarios.py)."""
+"""Rules of the two scenarios (experiment/world/scenarios.py), their registry and their protocol sections."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from experiment.protocol import load_protocol
 from experiment.world.scenarios import (
+    SCENARIO_CLASSES,
     MonitoringConfig,
+    MonitoringDisplay,
     MonitoringState,
     PowerGridConfig,
+    PowerGridDisplay,
     PowerGridState,
     canonical_scenario,
     make_scenario,
+    make_state,
+    scenario_class,
     segment_point_distance,
     tile_grid,
 )
@@ -20,8 +26,8 @@ SW = ((1.5, 1.5), (-1.5, 1.5), (-1.5, -1.5), (1.5, -1.5))
 FAR = np.array([10.0, 10.0])
 
 
-def pg(**kw) -> PowerGridState:
-    return PowerGridState(PowerGridConfig(switch_positions=SW, **kw))
+def pg(time_limit: float | None = 90.0, **kw) -> PowerGridState:
+    return PowerGridState(PowerGridConfig(switches=SW, **kw), time_limit)
 
 
 def real_step(state, t, a, b):
@@ -52,18 +58,55 @@ def test_tile_grid_default_is_paper_size_and_pitch():
     np.testing.assert_allclose(c[10, 1] - c[0, 1], 0.5)
 
 
+def test_tile_grid_single_row_or_column_is_centred_and_bad_grids_are_refused():
+    np.testing.assert_allclose(tile_grid(1, 3, (0.0, 2.0), (-1.0, 1.0)), [[1.0, -1.0], [1.0, 0.0], [1.0, 1.0]])
+    with pytest.raises(ValueError, match="tiles_x"):
+        tile_grid(0, 3)
+    with pytest.raises(ValueError, match="x_range"):
+        tile_grid(3, 3, (1.0, -1.0))
+
+
 def test_scenario_names_and_factory():
     assert canonical_scenario("#1") == "power_grid"
     assert canonical_scenario(2) == "monitoring"
     assert canonical_scenario("infrastructure_monitoring") == "monitoring"
-    with pytest.raises(ValueError, match="unknown scenario"):
+    with pytest.raises(ValueError, match="unknown scenario 'maze'; expected one of 'power_grid'"):
         canonical_scenario("maze")
-    s = make_scenario("power_grid", switch_positions=[[0, 0], [1, 1]], activation_radius=0.1)
-    assert isinstance(s, PowerGridState) and s.positions.shape == (2, 2)
-    m = make_scenario("monitoring", nx=3, ny=2)
-    assert isinstance(m, MonitoringState) and m.n_tiles == 6
-    with pytest.raises(ValueError, match="unknown parameter.*radius"):
+    s = make_scenario("power_grid", switches=[[0, 0], [1, 1]], activation_radius=0.1)
+    assert isinstance(s, PowerGridState) and s.positions.shape == (2, 2) and s.time_limit == 90.0
+    m = make_scenario("monitoring", time_limit=None, tiles_x=3, tiles_y=2)
+    assert isinstance(m, MonitoringState) and m.n_tiles == 6 and m.time_limit is None
+    with pytest.raises(ValueError, match=r"infrastructure_monitoring.radius: unknown key; the keys of "
+                       r"\[infrastructure_monitoring\] are tiles_x"):
         make_scenario("monitoring", radius=0.3)
+
+
+def test_registry_builds_each_protocols_state_with_its_section_and_time_limit():
+    assert set(SCENARIO_CLASSES) == {"power_grid", "infrastructure_monitoring"}
+    for name, display in (("power_grid", PowerGridDisplay), ("infrastructure_monitoring", MonitoringDisplay)):
+        cls = scenario_class(name)
+        assert cls.state.info.name == name and cls.display is display and cls is scenario_class(cls.info.kind)
+        protocol = load_protocol(name).with_time_limit(7.0)
+        state = make_state(protocol)
+        assert type(state) is cls.state and isinstance(protocol.task, cls.config)
+        assert state.time_limit == 7.0 and isinstance(state.display(), display)
+    grid = make_state(load_protocol("power_grid"))
+    np.testing.assert_array_equal(grid.positions, [[2.0, 2.0], [-2.0, 2.0], [-2.0, -2.0], [2.0, -2.0]])
+    assert grid.radius == 0.3 and not grid.operator_may_end
+    tiles = make_state(load_protocol("infrastructure_monitoring"))
+    np.testing.assert_allclose(tiles.tile_centres[[0, 1, 10, 99]], [[-4.05, -4.05], [-3.15, -4.05], [-4.05, -3.15],
+                                                                    [4.05, 4.05]])
+    assert tiles.operator_may_end and not tiles.completed
+
+
+def test_outcome_entries_per_scenario():
+    s = pg()
+    real_step(s, 1.0, (1.5, 1.0), (1.5, 2.0))
+    assert s.outcome() == {"switches_activated": 1, "estimated_passes_without_activation": 0}
+    m = mon()
+    c = m.tile_centres
+    m.step(1.0, c[0] - [0.1, 0.0], c[0] + [0.1, 0.0], c[5] - [0.1, 0.0], c[7] + [0.1, 0.0])
+    assert m.outcome() == {"tiles_real": 1, "tiles_estimated": 3, "tile_difference": 2}
 
 
 def test_config_errors_name_the_field():
@@ -73,6 +116,8 @@ def test_config_errors_name_the_field():
         PowerGridConfig(order=(0, 1, 1, 3))
     with pytest.raises(ValueError, match="visit_radius"):
         MonitoringConfig(visit_radius=-1)
+    with pytest.raises(ValueError, match="time_limit"):
+        PowerGridState(time_limit=0.0)
 
 
 # ------------------------------------------------------------------------------------------ scenario #1
@@ -194,7 +239,7 @@ def test_power_grid_time_limit():
 
 
 def test_one_long_step_activates_consecutive_switches_in_order():
-    s = PowerGridState(PowerGridConfig(switch_positions=((0.0, 0.0), (1.0, 0.0), (0.5, 0.0))))
+    s = PowerGridState(PowerGridConfig(switches=((0.0, 0.0), (1.0, 0.0), (0.5, 0.0))))
     # passes 0 then (0.5) then 1 — but the order is 0, 1, 2: 0 and 1 activate, 2 was passed before 1
     ev = real_step(s, 1.0, (-0.5, 0.0), (1.5, 0.0))
     assert [e.index for e in ev] == [0, 1]
@@ -214,8 +259,8 @@ def test_display_is_a_snapshot():
 # ------------------------------------------------------------------------------------------ scenario #2
 
 
-def mon(**kw) -> MonitoringState:
-    return MonitoringState(MonitoringConfig(**kw))
+def mon(time_limit: float | None = 400.0, **kw) -> MonitoringState:
+    return MonitoringState(MonitoringConfig(**kw), time_limit)
 
 
 def test_tile_visited_by_segment_crossing_and_counted_once():

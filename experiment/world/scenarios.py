@@ -531,5 +531,5 @@ def make_scenario(name: str | int, time_limit: float | None | Literal["paper"] =
     try:
         config = cls.config.model_validate(params)
     except ValidationError as exc:
-        raise ValueError(f"{cls.info.name}: " + "; ".join(describe_errors(exc, cls.config))) from None
+        raise ValueError("; ".join(describe_errors(exc, cls.config, cls.info.name))) from None
     return cls.state(config, cls.info.paper_time_limit_s if time_limit == "paper" else time_limit)
