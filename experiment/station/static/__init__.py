@@ -1,0 +1,1 @@
+"""The station's pages, scripts and style sheet (package data)."""
