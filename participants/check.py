@@ -27,6 +27,7 @@ from participants.registry import (
     trial_files,
 )
 from participants.registry.advice import restore_hint
+from participants.registry.connection import lost_registry
 
 
 @dataclass
@@ -76,11 +77,13 @@ def check_data_folder(data_dir: str | Path) -> CheckReport:
         raise ParticipantsError(
             f"no registry at {registry} and no trial files in {data_dir / 'trials'}: nothing to check"
         )
+    if not registry.exists():
+        report.problems.append(str(lost_registry(registry)))
+        return report
     try:
         reg = Registry(data_dir, read_only=True)
-        report.facts.append(
-            f"registry {registry}: schema version {reg.schema_version()}, application_id {reg.application_id():#010x}"
-        )
+        app = reg.application_id() & 0xFFFFFFFF
+        report.facts.append(f"registry {registry}: schema version {reg.schema_version()}, application_id 0x{app:08X}")
         found = reg.integrity_check()
         report.problems += [f"integrity check: {line}" for line in found]
         if not found:

@@ -172,14 +172,14 @@ def refusal(header: Header, path: Path) -> Refusal | None:
         return None
     if not header.ours:
         if header.application_id != 0:
-            seen = f"application_id {header.application_id:#010x}"
+            seen = f"application_id 0x{header.application_id & 0xFFFFFFFF:08X}"
         else:
             tables = ", ".join(sorted(header.tables)[:5]) or "none"
             seen = f"application_id 0, schema version {header.user_version}, tables: {tables}"
         return Refusal(
             "foreign",
             f"{path} is not a navstudy registry ({seen}; a navstudy registry has application_id "
-            f"{APPLICATION_ID:#010x}); it is left untouched — point --data at the study's data folder",
+            f"0x{APPLICATION_ID:08X}); it is left untouched — point --data at the study's data folder",
         )
     if header.user_version > SCHEMA_VERSION:
         return Refusal(

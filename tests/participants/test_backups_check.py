@@ -75,7 +75,7 @@ def test_check_says_ok_on_a_sound_data_folder(registry, study, capsys):
     _done_session(registry, study)
     assert run_cli(["participants", "check", "--data", str(registry.data_dir)]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[0] == f"registry {registry.path}: schema version 1, application_id 0x4e565354"
+    assert out[0] == f"registry {registry.path}: schema version 1, application_id 0x4E565354"
     assert out[1] == "integrity check: ok"
     assert out[2] == "attempts: 8 complete, 0 aborted, 0 running, 0 planned; trial files on disk: 8"
     assert out[3].startswith("backups: 1 kept, the latest ")
@@ -141,3 +141,12 @@ def test_check_changes_nothing(registry, study):
     assert check_data_folder(registry.data_dir).ok
     assert registry.path.read_bytes() == before
     assert Registry(registry.data_dir, read_only=True).application_id() == 0
+
+
+def test_check_reports_a_missing_registry_beside_trials(registry, study, capsys):
+    _done_session(registry, study)
+    registry.path.unlink()
+    assert run_cli(["participants", "check", "--data", str(registry.data_dir)]) == 1
+    out = capsys.readouterr().out
+    assert f"PROBLEM: {registry.path} does not exist but {registry.data_dir / 'trials'} holds trial files" in out
+    assert "restore the latest backup: " in out and not registry.path.exists()

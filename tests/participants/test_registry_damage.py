@@ -59,7 +59,7 @@ def test_another_programs_database_is_refused_and_left_untouched(tmp_path, read_
     text = refused(data, read_only=read_only)
     assert text == (
         f"{data / 'registry.sqlite'} is not a navstudy registry (application_id 0, schema version 0, tables: notes; "
-        "a navstudy registry has application_id 0x4e565354); it is left untouched — point --data at the study's "
+        "a navstudy registry has application_id 0x4E565354); it is left untouched — point --data at the study's "
         "data folder"
     )
     assert digest(data / "registry.sqlite") == before
@@ -72,7 +72,7 @@ def test_a_database_with_another_application_id_is_refused_even_with_navstudys_t
     with registry.connect() as conn:
         conn.execute("PRAGMA application_id = 1234")
     text = refused(registry.data_dir, create=True)
-    assert f"{registry.path} is not a navstudy registry (application_id 0x000004d2;" in text
+    assert f"{registry.path} is not a navstudy registry (application_id 0x000004D2;" in text
 
 
 def test_a_file_that_is_not_sqlite_is_refused(tmp_path):
