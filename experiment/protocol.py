@@ -245,6 +245,8 @@ class PowerGridConfig(_Section):
 
 
 _GRID_KEYS = ("tiles_x", "tiles_y", "x_range", "y_range")
+#: The default span of the tile centres in x and in y, m: 10 × 10 tiles at a 0.5 m pitch (the paper: the count only).
+_PAPER_FLOOR = (-2.25, 2.25)
 
 
 class MonitoringConfig(_Section):
@@ -253,8 +255,8 @@ class MonitoringConfig(_Section):
 
     tiles_x: Whole = Field(10, ge=1, le=MAX_TILES_PER_SIDE, description="tile columns (paper: 10 × 10 tiles)")
     tiles_y: Whole = Field(10, ge=1, le=MAX_TILES_PER_SIDE, description="tile rows")
-    x_range: Range = Field((-2.25, 2.25), description="x of the first and the last tile centres [low, high], m")
-    y_range: Range = Field((-2.25, 2.25), description="y of the first and the last tile centres [low, high], m")
+    x_range: Range = Field(_PAPER_FLOOR, description="x of the first and the last tile centres [low, high], m")
+    y_range: Range = Field(_PAPER_FLOOR, description="y of the first and the last tile centres [low, high], m")
     tile_centres: Annotated[tuple[Point, ...], Field(min_length=1, max_length=MAX_TILE_CENTRES)] | None = Field(
         None, description="explicit tile centres [[x, y], …], m, instead of the grid (left out: the grid)")
     visit_radius: Number = Field(0.2, gt=0.0, le=100.0, description="a pass within this of a centre visits the tile, m")
