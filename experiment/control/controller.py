@@ -188,10 +188,16 @@ class Controller:
         self.basis = SampledBasis.build(config.n_control, config.period, config.n_samples)
         self._sample_weight = self.basis.ds * config.measurement_rate
         self._r_diag = np.ascontiguousarray(config.reading_variances(), dtype=np.float64)
+        self._r_diag.setflags(write=False)
         self._params = _step_params(config, self.basis)
         self._basis_pair = np.ascontiguousarray(np.stack([self.basis.b0, self.basis.b1]))
         markers = np.asarray(config.sensor.markers, dtype=np.float64)
         self._sensor = np.ascontiguousarray(np.column_stack([markers, self._r_diag]))
+
+    @property
+    def reading_variance(self) -> np.ndarray:
+        """R_ii of one reading at the measurement rate (what the sensor has and the filter assumes)."""
+        return self._r_diag
 
     # --- geometry -------------------------------------------------------------------------------
     def rows(self, s: float) -> np.ndarray:

@@ -13,6 +13,7 @@ update is compiled with numba (it runs every control step); the 3 × 3 algebra i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -95,3 +96,33 @@ def nees(q_true: np.ndarray, state: EKFState) -> float:
     e = q_true - state.q
     e[2] = wrap_angle(e[2])
     return float(e @ np.linalg.solve(state.P, e))
+
+
+class EstimateQuality(NamedTuple):
+    """How good the estimate is at one instant — for the log and the metrics, never for control (it needs
+    the true pose). λ_min(P⁻¹) is the paper's measure (Section V-A); it mixes m⁻² and rad⁻², so the weakest
+    direction is partly heading: ``lambda_min_position_info`` = 1/λ_max(P_xy) is the information about
+    the position alone (heading marginalised out), and NEES / the true errors say whether P can be trusted.
+    """
+
+    nees: float  # eᵀ P⁻¹ e, e = q − q̂ (heading wrapped); χ²(3) with mean 3 for a consistent filter
+    position_error: float  # ‖p − p̂‖, m
+    heading_error: float  # |θ − θ̂| wrapped, rad
+    lambda_min_info: float  # λ_min(P⁻¹) = 1/λ_max(P), the paper's measure
+    lambda_min_position_info: float  # 1/λ_max(P_xy), m⁻²
+
+
+@njit(cache=True)
+def _quality(q_true, q_hat, P):
+    e = q_true - q_hat
+    e[2] = np.pi - np.mod(np.pi - e[2], 2.0 * np.pi)
+    value = e @ np.linalg.solve(P, e)
+    a, b, d = P[0, 0], P[0, 1], P[1, 1]
+    largest_xy = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) * (a - d) + b * b)
+    return value, np.hypot(e[0], e[1]), abs(e[2]), 1.0 / _largest_eigenvalue(P), 1.0 / largest_xy
+
+
+def estimate_quality(q_true: np.ndarray, state: EKFState) -> EstimateQuality:
+    """:class:`EstimateQuality` of ``state`` against the true pose."""
+    q = np.ascontiguousarray(q_true, dtype=np.float64)
+    return EstimateQuality(*(float(x) for x in _quality(q, state.q, np.ascontiguousarray(state.P))))
