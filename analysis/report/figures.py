@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib import rc_context
 from matplotlib.collections import PatchCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -79,7 +80,8 @@ def save(fig: Figure, out_dir: str | Path, stem: str) -> Saved:
     data = png_bytes(fig)
     png.write_bytes(data)
     fig.set_layout_engine("none")
-    fig.savefig(svg, metadata={"Date": None, "Creator": None})
+    with rc_context({"svg.hashsalt": stem}):  # the SVG's element ids from the name, not a random salt
+        fig.savefig(svg, metadata={"Date": None, "Creator": None})
     return Saved(png, svg, data)
 
 

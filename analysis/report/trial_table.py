@@ -29,7 +29,6 @@ import numpy as np
 import pandas as pd
 
 from analysis.errors import AnalysisError
-from experiment.log.reader import read_log
 from analysis.stats.tables import PAPER_LEVELS
 from experiment.log import format as lf
 from experiment.log.metrics import (
@@ -43,6 +42,7 @@ from experiment.log.metrics import (
     pose_positions,
     protocol_layout,
 )
+from experiment.log.reader import read_log
 
 SCENARIO_ORDER = (POWER_GRID, MONITORING)
 

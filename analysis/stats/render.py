@@ -36,46 +36,63 @@ def pval(p: float | None) -> str:
 
 
 def render(rep: RMReport) -> str:
-    """The whole report as text."""
-    a, s = rep.anova, rep.anova.sphericity
-    out: list[str] = []
-    out.append(f"One-way repeated-measures ANOVA of {rep.dv!r} by {rep.within!r} (subjects: {rep.subject!r})")
+    """The whole report as text: the design, then each test's block, blank lines between them."""
+    blocks = [
+        _design(rep),
+        _descriptives(rep),
+        _normality(rep),
+        _sphericity(rep),
+        _anova(rep),
+        _posthoc(rep),
+        _nonparametric(rep),
+    ]
+    if rep.notes:
+        blocks.append("\n".join(["Notes", *(f"  - {n}" for n in rep.notes)]))
+    return "\n\n".join(blocks) + "\n"
+
+
+def _design(rep: RMReport) -> str:
     dropped = f", {len(rep.dropped_subjects)} incomplete dropped" if rep.dropped_subjects else ""
-    out.append(f"{rep.n_subjects} complete subjects{dropped}; levels in order: {', '.join(rep.levels)}")
-    out.append(f"Transform: {rep.transform}. Descriptives: untransformed data; all tests: {rep.analysed}.")
-    out.append("")
-    out.append("Descriptives (untransformed)")
-    out.append(
-        table(
-            ["level", "n", "mean", "sd", "95% CI"],
-            [
-                [r.level, str(r.n), num(r.mean), num(r.sd), f"[{num(r.ci_lo)}, {num(r.ci_hi)}]"]
-                for r in rep.descriptives.itertuples(index=False)
-            ],
-        )
+    return "\n".join(
+        [
+            f"One-way repeated-measures ANOVA of {rep.dv!r} by {rep.within!r} (subjects: {rep.subject!r})",
+            f"{rep.n_subjects} complete subjects{dropped}; levels in order: {', '.join(rep.levels)}",
+            f"Transform: {rep.transform}. Descriptives: untransformed data; all tests: {rep.analysed}.",
+        ]
     )
-    out.append("")
-    out.append(f"Shapiro–Wilk ({rep.analysed})")
-    out.append(
-        table(
-            ["level", "n", "W", "p"],
-            [[r.level, str(r.n), num(r.W), pval(r.p)] for r in rep.normality.itertuples(index=False)],
-        )
-    )
-    out.append("")
+
+
+def _descriptives(rep: RMReport) -> str:
+    rows = [
+        [r.level, str(r.n), num(r.mean), num(r.sd), f"[{num(r.ci_lo)}, {num(r.ci_hi)}]"]
+        for r in rep.descriptives.itertuples(index=False)
+    ]
+    return "Descriptives (untransformed)\n" + table(["level", "n", "mean", "sd", "95% CI"], rows)
+
+
+def _normality(rep: RMReport) -> str:
+    rows = [[r.level, str(r.n), num(r.W), pval(r.p)] for r in rep.normality.itertuples(index=False)]
+    return f"Shapiro–Wilk ({rep.analysed})\n" + table(["level", "n", "W", "p"], rows)
+
+
+def _sphericity(rep: RMReport) -> str:
+    s = rep.anova.sphericity
     if s.defined:
-        out.append(f"Sphericity: {apa.apa_mauchly(s.W, s.chi2, s.dof, s.p)}")
-    else:
-        out.append("Sphericity: Mauchly's test undefined (fewer subjects than levels)")
-    out.append("")
-    out.append("ANOVA")
-    labels = {"none": "none (sphericity assumed)", "gg": "Greenhouse–Geisser", "hf": "Huynh–Feldt"}
+        return f"Sphericity: {apa.apa_mauchly(s.W, s.chi2, s.dof, s.p)}"
+    return "Sphericity: Mauchly's test undefined (fewer subjects than levels)"
+
+
+ANOVA_LABELS = {"none": "none (sphericity assumed)", "gg": "Greenhouse–Geisser", "hf": "Huynh–Feldt"}
+
+
+def _anova(rep: RMReport) -> str:
+    a = rep.anova
     rows = []
     for r in a.table().itertuples(index=False):
         corrected = r.correction != "none"
         rows.append(
             [
-                labels[r.correction] + (" *" if r.chosen else ""),
+                ANOVA_LABELS[r.correction] + (" *" if r.chosen else ""),
                 num(r.eps),
                 f"{r.df1:.3f}" if corrected else f"{r.df1:.0f}",
                 f"{r.df2:.3f}" if corrected else f"{r.df2:.0f}",
@@ -83,60 +100,53 @@ def render(rep: RMReport) -> str:
                 pval(r.p),
             ]
         )
-    out.append(table(["correction", "eps", "df1", "df2", "F", "p"], rows))
     reported = "uncorrected" if a.chosen == "none" else CORRECTION_NAMES[a.chosen]
-    out.append(f"  * reported: {reported} ({a.reason})")
-    out.append(f"  partial eta² = {num(a.np2)}, generalised eta² = {num(a.ng2)}")
-    out.append(f"  APA: {rep.apa}")
-    out.append("")
-    m = len(rep.posthoc)
-    out.append(f"Post hoc on the {rep.analysed}: paired t-tests, Bonferroni ({m} comparisons)")
-    out.append("  d_z = mean(a − b) / sd(a − b)")
-    out.append(
-        table(
-            ["a", "b", "mean diff", "t", "df", "p", "p (Bonf.)", "d_z"],
-            [
-                [
-                    r.a,
-                    r.b,
-                    num(r.mean_diff),
-                    num(r.t),
-                    str(r.df),
-                    pval(r.p_unc),
-                    pval(r.p_bonf),
-                    num(r.effect_size),
-                ]
-                for r in rep.posthoc.itertuples(index=False)
-            ],
-            left=2,
-        )
+    return "\n".join(
+        [
+            "ANOVA",
+            table(["correction", "eps", "df1", "df2", "F", "p"], rows),
+            f"  * reported: {reported} ({a.reason})",
+            f"  partial eta² = {num(a.np2)}, generalised eta² = {num(a.ng2)}",
+            f"  APA: {rep.apa}",
+        ]
     )
-    out.append("")
+
+
+def _posthoc(rep: RMReport) -> str:
+    rows = [
+        [r.a, r.b, num(r.mean_diff), num(r.t), str(r.df), pval(r.p_unc), pval(r.p_bonf), num(r.effect_size)]
+        for r in rep.posthoc.itertuples(index=False)
+    ]
+    return "\n".join(
+        [
+            f"Post hoc on the {rep.analysed}: paired t-tests, Bonferroni ({len(rep.posthoc)} comparisons)",
+            "  d_z = mean(a − b) / sd(a − b)",
+            table(["a", "b", "mean diff", "t", "df", "p", "p (Bonf.)", "d_z"], rows, left=2),
+        ]
+    )
+
+
+def _nonparametric(rep: RMReport) -> str:
     fr = rep.friedman
     if fr.defined:
-        out.append(f"Friedman: {apa.apa_friedman(fr)}")
+        head = f"Friedman: {apa.apa_friedman(fr)}"
     else:
-        out.append("Friedman: undefined (every subject has the same value at every level)")
-    out.append(f"Wilcoxon signed-rank pairs on the {rep.analysed}, Bonferroni")
-    out.append(
-        table(
-            ["a", "b", "n≠0", "W", "p", "p (Bonf.)"],
-            [
-                [
-                    r.a,
-                    r.b,
-                    str(r.n_nonzero),
-                    DASH if math.isnan(r.W) else f"{r.W:g}",
-                    pval(r.p_unc),
-                    pval(r.p_bonf),
-                ]
-                for r in rep.wilcoxon.itertuples(index=False)
-            ],
-            left=2,
-        )
+        head = "Friedman: undefined (every subject has the same value at every level)"
+    rows = [
+        [
+            r.a,
+            r.b,
+            str(r.n_nonzero),
+            DASH if math.isnan(r.W) else f"{r.W:g}",
+            pval(r.p_unc),
+            pval(r.p_bonf),
+        ]
+        for r in rep.wilcoxon.itertuples(index=False)
+    ]
+    return "\n".join(
+        [
+            head,
+            f"Wilcoxon signed-rank pairs on the {rep.analysed}, Bonferroni",
+            table(["a", "b", "n≠0", "W", "p", "p (Bonf.)"], rows, left=2),
+        ]
     )
-    if rep.notes:
-        out.append("")
-        out.append("Notes")
-        out.extend(f"  - {n}" for n in rep.notes)
-    return "\n".join(out) + "\n"

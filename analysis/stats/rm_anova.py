@@ -191,37 +191,8 @@ def rm_anova_of(design: Design, *, correction: str = "auto", alpha: float = 0.05
     """:func:`rm_anova` of a prepared design."""
     if correction not in CORRECTIONS:
         raise AnalysisError(f"unknown correction {correction!r}; choose one of: {', '.join(CORRECTIONS)}")
-    wide = design.wide
     n, k = design.n, design.k
-    y = wide.to_numpy(dtype=float)
-    grand = y.mean()
-    ss_total = float(((y - grand) ** 2).sum())
-    if ss_total == 0.0:
-        raise AnalysisError(
-            f"all {y.size} values of {design.dv!r} are equal ({y.flat[0]:g}): there is no variance to test"
-        )
-    long = to_long(wide, dv="y", within="level", subject="subject")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        aov = pg.rm_anova(
-            data=long,
-            dv="y",
-            within="level",
-            subject="subject",
-            detailed=True,
-            correction=False,
-            effsize="np2",
-        )
-        eps_gg = float(pg.epsilon(wide.reset_index(drop=True), correction="gg")) if k > 2 else 1.0
-    ss_effect, ss_error = float(aov.at[0, "SS"]), float(aov.at[1, "SS"])
-    df1, df2 = int(aov.at[0, "DF"]), int(aov.at[1, "DF"])
-    ss_subjects = float(k * ((y.mean(axis=1) - grand) ** 2).sum())
-    if ss_error <= 1e-12 * ss_total:
-        raise AnalysisError(
-            f"the ANOVA of {design.dv!r} is undefined: the residual (subject × {design.within}) variance is "
-            f"zero, every subject shows exactly the same differences between the levels"
-        )
-    F = float(aov.at[0, "F"])
+    ss_effect, ss_error, ss_subjects, df1, df2, F, eps_gg = _sums_of_squares(design)
     p = float(stats.f.sf(F, df1, df2))
     np2 = ss_effect / (ss_effect + ss_error)
     ng2 = ss_effect / (ss_effect + ss_subjects + ss_error)
@@ -248,6 +219,41 @@ def rm_anova_of(design: Design, *, correction: str = "auto", alpha: float = 0.05
         n=n,
         k=k,
     )
+
+
+def _sums_of_squares(design: Design) -> tuple[float, float, float, int, int, float, float]:
+    """(SS_effect, SS_error, SS_subjects, df1, df2, F, ε_GG) of a design (pingouin), or
+    :class:`AnalysisError` when there is no variance, or no residual variance, to test."""
+    wide = design.wide
+    y = wide.to_numpy(dtype=float)
+    grand = y.mean()
+    ss_total = float(((y - grand) ** 2).sum())
+    if ss_total == 0.0:
+        raise AnalysisError(
+            f"all {y.size} values of {design.dv!r} are equal ({y.flat[0]:g}): there is no variance to test"
+        )
+    long = to_long(wide, dv="y", within="level", subject="subject")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        aov = pg.rm_anova(
+            data=long,
+            dv="y",
+            within="level",
+            subject="subject",
+            detailed=True,
+            correction=False,
+            effsize="np2",
+        )
+        eps_gg = float(pg.epsilon(wide.reset_index(drop=True), correction="gg")) if design.k > 2 else 1.0
+    ss_effect, ss_error = float(aov.at[0, "SS"]), float(aov.at[1, "SS"])
+    ss_subjects = float(design.k * ((y.mean(axis=1) - grand) ** 2).sum())
+    if ss_error <= 1e-12 * ss_total:
+        raise AnalysisError(
+            f"the ANOVA of {design.dv!r} is undefined: the residual (subject × {design.within}) variance is "
+            f"zero, every subject shows exactly the same differences between the levels"
+        )
+    df1, df2 = int(aov.at[0, "DF"]), int(aov.at[1, "DF"])
+    return ss_effect, ss_error, ss_subjects, df1, df2, float(aov.at[0, "F"]), eps_gg
 
 
 def choose_correction(spher: Sphericity, *, k: int, requested: str = "auto", alpha: float = 0.05) -> tuple[str, str]:

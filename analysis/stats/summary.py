@@ -39,7 +39,7 @@ from analysis.stats import apa
 from analysis.stats.descriptives import descriptives_of, normality_of, zero_variance_notes
 from analysis.stats.nonparametric import FriedmanResult, friedman_of, nonparametric_notes, wilcoxon_pairs_of
 from analysis.stats.posthoc import EFFECT_SIZE_DEFINITION, EFFECT_SIZE_KIND, posthoc_notes, posthoc_ttests_of
-from analysis.stats.rm_anova import CORRECTIONS, AnovaResult, rm_anova_of
+from analysis.stats.rm_anova import CORRECTIONS, AnovaResult, Sphericity, rm_anova_of
 from analysis.stats.tables import prepare, validate_long
 from analysis.stats.transforms import TRANSFORMS, apply_transform, check_transform
 
@@ -83,52 +83,6 @@ class RMReport:
 
     def to_dict(self) -> dict:
         """The JSON-ready dict (see the module docstring)."""
-        a, s = self.anova, self.anova.sphericity
-        desc = [
-            {
-                "level": r.level,
-                "n": int(r.n),
-                "mean": _num(r.mean),
-                "sd": _num(r.sd),
-                "se": _num(r.se),
-                "ci95": [_num(r.ci_lo), _num(r.ci_hi)],
-            }
-            for r in self.descriptives.itertuples(index=False)
-        ]
-        norm = [
-            {"level": r.level, "n": int(r.n), "W": _num(r.W), "p": _num(r.p)}
-            for r in self.normality.itertuples(index=False)
-        ]
-        post = [
-            {
-                "a": r.a,
-                "b": r.b,
-                "n": int(r.n),
-                "mean_diff": _num(r.mean_diff),
-                "t": _num(r.t),
-                "df": int(r.df),
-                "p_unc": _num(r.p_unc),
-                "p_bonf": _num(r.p_bonf),
-                "effect_size": _num(r.effect_size),
-                "effect_size_kind": r.effect_size_kind,
-                "apa": apa.apa_ttest(r.t, int(r.df), r.p_bonf, r.effect_size),
-            }
-            for r in self.posthoc.itertuples(index=False)
-        ]
-        wil = [
-            {
-                "a": r.a,
-                "b": r.b,
-                "n": int(r.n),
-                "n_nonzero": int(r.n_nonzero),
-                "W": _num(r.W),
-                "p_unc": _num(r.p_unc),
-                "p_bonf": _num(r.p_bonf),
-                "apa": apa.apa_wilcoxon(r.W, r.p_bonf),
-            }
-            for r in self.wilcoxon.itertuples(index=False)
-        ]
-        fr = self.friedman
         return {
             "dv": self.dv,
             "within": self.within,
@@ -137,47 +91,112 @@ class RMReport:
             "n_subjects": self.n_subjects,
             "dropped_subjects": list(self.dropped_subjects),
             "levels": list(self.levels),
-            "descriptives": desc,
-            "normality": norm,
-            "sphericity": {
-                "W": _num(s.W),
-                "chi2": _num(s.chi2),
-                "dof": int(s.dof),
-                "p": _num(s.p),
-                "apa": apa.apa_mauchly(s.W, s.chi2, s.dof, s.p) if s.defined else None,
-            },
-            "anova": {
-                "F": _num(a.F),
-                "df1": int(a.df1),
-                "df2": int(a.df2),
-                "p": _num(a.p),
-                "np2": _num(a.np2),
-                "ng2": _num(a.ng2),
-                "ss_effect": _num(a.ss_effect),
-                "ss_error": _num(a.ss_error),
-                "ss_subjects": _num(a.ss_subjects),
-                "gg": _corr(a.gg),
-                "hf": _corr(a.hf),
-                "chosen": a.chosen,
-                "correction_requested": self.correction_requested,
-                "reason": a.reason,
-                "reported": _corr(a.reported),
-            },
-            "posthoc": post,
-            "friedman": {
-                "Q": _num(fr.Q),
-                "df": int(fr.df),
-                "p": _num(fr.p),
-                "kendall_w": _num(fr.kendall_w),
-                "apa": apa.apa_friedman(fr) if fr.defined else None,
-            },
-            "wilcoxon": wil,
+            "descriptives": _descriptives_dicts(self.descriptives),
+            "normality": _normality_dicts(self.normality),
+            "sphericity": _sphericity_dict(self.anova.sphericity),
+            "anova": _anova_dict(self.anova, self.correction_requested),
+            "posthoc": _posthoc_dicts(self.posthoc),
+            "friedman": _friedman_dict(self.friedman),
+            "wilcoxon": _wilcoxon_dicts(self.wilcoxon),
             "apa": self.apa,
             "analysed": self.analysed,
             "descriptives_of": "untransformed data",
             "definitions": dict(DEFINITIONS),
             "notes": list(self.notes),
         }
+
+
+def _descriptives_dicts(table: pd.DataFrame) -> list[dict]:
+    return [
+        {
+            "level": r.level,
+            "n": int(r.n),
+            "mean": _num(r.mean),
+            "sd": _num(r.sd),
+            "se": _num(r.se),
+            "ci95": [_num(r.ci_lo), _num(r.ci_hi)],
+        }
+        for r in table.itertuples(index=False)
+    ]
+
+
+def _normality_dicts(table: pd.DataFrame) -> list[dict]:
+    return [{"level": r.level, "n": int(r.n), "W": _num(r.W), "p": _num(r.p)} for r in table.itertuples(index=False)]
+
+
+def _sphericity_dict(s: Sphericity) -> dict:
+    return {
+        "W": _num(s.W),
+        "chi2": _num(s.chi2),
+        "dof": int(s.dof),
+        "p": _num(s.p),
+        "apa": apa.apa_mauchly(s.W, s.chi2, s.dof, s.p) if s.defined else None,
+    }
+
+
+def _anova_dict(a: AnovaResult, requested: str) -> dict:
+    return {
+        "F": _num(a.F),
+        "df1": int(a.df1),
+        "df2": int(a.df2),
+        "p": _num(a.p),
+        "np2": _num(a.np2),
+        "ng2": _num(a.ng2),
+        "ss_effect": _num(a.ss_effect),
+        "ss_error": _num(a.ss_error),
+        "ss_subjects": _num(a.ss_subjects),
+        "gg": _corr(a.gg),
+        "hf": _corr(a.hf),
+        "chosen": a.chosen,
+        "correction_requested": requested,
+        "reason": a.reason,
+        "reported": _corr(a.reported),
+    }
+
+
+def _posthoc_dicts(table: pd.DataFrame) -> list[dict]:
+    return [
+        {
+            "a": r.a,
+            "b": r.b,
+            "n": int(r.n),
+            "mean_diff": _num(r.mean_diff),
+            "t": _num(r.t),
+            "df": int(r.df),
+            "p_unc": _num(r.p_unc),
+            "p_bonf": _num(r.p_bonf),
+            "effect_size": _num(r.effect_size),
+            "effect_size_kind": r.effect_size_kind,
+            "apa": apa.apa_ttest(r.t, int(r.df), r.p_bonf, r.effect_size),
+        }
+        for r in table.itertuples(index=False)
+    ]
+
+
+def _friedman_dict(fr: FriedmanResult) -> dict:
+    return {
+        "Q": _num(fr.Q),
+        "df": int(fr.df),
+        "p": _num(fr.p),
+        "kendall_w": _num(fr.kendall_w),
+        "apa": apa.apa_friedman(fr) if fr.defined else None,
+    }
+
+
+def _wilcoxon_dicts(table: pd.DataFrame) -> list[dict]:
+    return [
+        {
+            "a": r.a,
+            "b": r.b,
+            "n": int(r.n),
+            "n_nonzero": int(r.n_nonzero),
+            "W": _num(r.W),
+            "p_unc": _num(r.p_unc),
+            "p_bonf": _num(r.p_bonf),
+            "apa": apa.apa_wilcoxon(r.W, r.p_bonf),
+        }
+        for r in table.itertuples(index=False)
+    ]
 
 
 def rm_report(

@@ -55,46 +55,9 @@ def read_long_csv(path: str | Path, *, dv: str, within: str, subject: str) -> pd
     path = Path(path)
     wanted = {"--dv": dv, "--within": within, "--subject": subject}
     _check_distinct(wanted)
-    subjects: list[str] = []
-    levels: list[str] = []
-    values: list[float] = []
-    lines: list[int] = []
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:
-            reader = csv.reader(fh)
-            try:
-                header = next(reader, None)
-                if header is None:
-                    raise AnalysisError(f"{path}: the file is empty (expected a header line)")
-                header = [name.strip() for name in header]
-                for option, name in wanted.items():
-                    count = header.count(name)
-                    if count == 0:
-                        hint = ""
-                        if len(header) == 1 and any(sep in header[0] for sep in ";\t"):
-                            hint = " (the file looks semicolon- or tab-separated; give comma-separated CSV)"
-                        raise AnalysisError(
-                            f"{path}, line 1 (header): no column {name!r} (given as {option}); "
-                            f"the columns are: {', '.join(repr(h) for h in header)}{hint}"
-                        )
-                    if count > 1:
-                        raise AnalysisError(f"{path}, line 1 (header): column {name!r} appears {count} times")
-                i_dv, i_w, i_s = header.index(dv), header.index(within), header.index(subject)
-                for record in reader:
-                    line = reader.line_num
-                    if not record or all(not cell.strip() for cell in record):
-                        continue
-                    if len(record) != len(header):
-                        raise AnalysisError(
-                            f"{path}, line {line}: {len(record)} fields, but the header has {len(header)}"
-                        )
-                    where = f"{path}, line {line}"
-                    subjects.append(_label(record[i_s], where, subject))
-                    levels.append(_label(record[i_w], where, within))
-                    values.append(_number(record[i_dv], where, dv))
-                    lines.append(line)
-            except csv.Error as exc:
-                raise AnalysisError(f"{path}, line {reader.line_num}: not valid CSV ({exc})") from exc
+            lines, subjects, levels, values = _read_records(csv.reader(fh), path, wanted)
     except FileNotFoundError as exc:
         raise AnalysisError(f"cannot read {path}: no such file") from exc
     except UnicodeDecodeError as exc:
@@ -111,6 +74,52 @@ def read_long_csv(path: str | Path, *, dv: str, within: str, subject: str) -> pd
     data.attrs["source"] = str(path)
     _check_duplicates(data, dv=dv, within=within, subject=subject)
     return data
+
+
+def _read_records(reader, path: Path, wanted: dict[str, str]) -> tuple[list[int], list[str], list[str], list[float]]:
+    """(line numbers, subjects, levels, values) of the data rows after the header; blank lines skipped."""
+    lines: list[int] = []
+    subjects: list[str] = []
+    levels: list[str] = []
+    values: list[float] = []
+    try:
+        header = next(reader, None)
+        if header is None:
+            raise AnalysisError(f"{path}: the file is empty (expected a header line)")
+        header = [name.strip() for name in header]
+        i_dv, i_w, i_s = _column_indices(header, path, wanted)
+        dv, within, subject = wanted["--dv"], wanted["--within"], wanted["--subject"]
+        for record in reader:
+            line = reader.line_num
+            if not record or all(not cell.strip() for cell in record):
+                continue
+            if len(record) != len(header):
+                raise AnalysisError(f"{path}, line {line}: {len(record)} fields, but the header has {len(header)}")
+            where = f"{path}, line {line}"
+            subjects.append(_label(record[i_s], where, subject))
+            levels.append(_label(record[i_w], where, within))
+            values.append(_number(record[i_dv], where, dv))
+            lines.append(line)
+    except csv.Error as exc:
+        raise AnalysisError(f"{path}, line {reader.line_num}: not valid CSV ({exc})") from exc
+    return lines, subjects, levels, values
+
+
+def _column_indices(header: list[str], path: Path, wanted: dict[str, str]) -> tuple[int, int, int]:
+    """The positions of the --dv, --within and --subject columns in the header (each exactly once)."""
+    for option, name in wanted.items():
+        count = header.count(name)
+        if count == 0:
+            hint = ""
+            if len(header) == 1 and any(sep in header[0] for sep in ";\t"):
+                hint = " (the file looks semicolon- or tab-separated; give comma-separated CSV)"
+            raise AnalysisError(
+                f"{path}, line 1 (header): no column {name!r} (given as {option}); "
+                f"the columns are: {', '.join(repr(h) for h in header)}{hint}"
+            )
+        if count > 1:
+            raise AnalysisError(f"{path}, line 1 (header): column {name!r} appears {count} times")
+    return header.index(wanted["--dv"]), header.index(wanted["--within"]), header.index(wanted["--subject"])
 
 
 def validate_long(data: pd.DataFrame, *, dv: str, within: str, subject: str) -> pd.DataFrame:

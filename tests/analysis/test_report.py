@@ -220,3 +220,14 @@ def test_an_unreadable_registry_stops_the_report_with_a_message(built, tmp_path,
     # the registry's own message (participants.registry words it) names the file; the analysis says why it stops
     assert str(copy / "registry.sqlite") in err and "withdrawn participants" in err
     assert not (tmp_path / "rep" / "results.json").exists()
+
+
+def test_the_page_escapes_what_comes_from_the_data(built, tmp_path):
+    st, _ = built
+    data = tmp_path / "study <b>&</b>"
+    shutil.copytree(st.data, data, ignore=shutil.ignore_patterns("report"))
+    res = build_report(data, tmp_path / "out", draw=False)
+    text = res.html.read_text(encoding="utf-8")
+    assert "<b>&</b>" not in text
+    assert "<title>" + SIMULATED_NOTICE + " — navstudy report — study &lt;b&gt;&amp;&lt;/b&gt;</title>" in text
+    assert f"<code>{html.escape(str(data))}</code>" in text
