@@ -9,7 +9,7 @@ import pytest
 from experiment.app import cli
 from experiment.devices import SimulatedDevice
 from experiment.log import format as lf
-from experiment.log.recording import read_trial
+from experiment.log.reader import read_trial
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import load_protocol, parse_protocol, protocols_dir
 from experiment.replay.inspect import format_inspection, inspect_trial

@@ -52,6 +52,7 @@ def test_every_channel_has_a_schema_with_a_name_and_described_fields():
         "/events",
         "/task/events",
         "/trial/outcome",
+        "/live/timing",
     }
     for _topic, (name, schema) in lf.CHANNELS.items():
         assert lf.SCHEMAS[name] is schema
@@ -71,7 +72,7 @@ def test_pose_in_frame_and_quaternion():
     assert q["z"] == pytest.approx(math.sqrt(0.5)) and q["w"] == pytest.approx(math.sqrt(0.5))
     # yaw back from the quaternion
     assert 2 * math.atan2(q["z"], q["w"]) == pytest.approx(math.pi / 2)
-    assert lf.schema_problems(lf.FOXGLOVE_SCHEMAS["foxglove.PoseInFrame"], p) == []
+    assert lf.problems("/truth/pose", p) == []
     with pytest.raises(ValueError):
         lf.pose_in_frame(-1, 0, 0, 0)
 
@@ -103,7 +104,7 @@ def _full_scene(t):
 
 def test_scene_update_fits_the_real_schema():
     s = _full_scene(2_000_000_000)
-    assert lf.schema_problems(lf.FOXGLOVE_SCHEMAS["foxglove.SceneUpdate"], s) == []
+    assert lf.problems("/scene", s) == []
     lf.validate("/scene", s)
     ent = s["entities"][4]
     assert ent["lifetime"] == {"sec": 1, "nsec": 500_000_000}
@@ -113,18 +114,39 @@ def test_scene_update_fits_the_real_schema():
 def test_validation_catches_malformed_messages():
     pose = lf.pose_in_frame(0, 1, 2, 0)
     del pose["pose"]["orientation"]["w"]
-    assert any("missing required w" in p for p in lf.problems("/truth/pose", pose))
+    assert lf.problems("/truth/pose", pose) == ["$.pose.orientation: 'w' is a required property"]
     ent = lf.scene_entity(0, "e")
     del ent["models"]
-    assert any("models" in p for p in lf.problems("/scene", lf.scene_update(0, ent)))
-    with pytest.raises(lf.PayloadError, match="/estimate/covariance"):
-        lf.validate("/estimate/covariance", {"P": [0.0] * 8, "lambda_min_info": 1.0})
-    with pytest.raises(lf.PayloadError, match="not one of"):
+    assert lf.problems("/scene", lf.scene_update(0, ent)) == ["$.entities[0]: 'models' is a required property"]
+    with pytest.raises(lf.PayloadError) as e:
+        lf.validate("/estimate/covariance", {"P": [0.0] * 8, "lambda_min_info": float("nan")})
+    assert str(e.value) == (
+        "/estimate/covariance (navstudy.Covariance): $.P: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0] is too short; "
+        "$.lambda_min_info: nan is not a finite number"
+    )
+    with pytest.raises(lf.PayloadError, match=r"\$\.kind: 'teleported' is not one of \['switch_activated'"):
         lf.validate("/task/events", lf.task_event("teleported"))
-    with pytest.raises(lf.PayloadError, match="unexpected property"):
+    with pytest.raises(lf.PayloadError, match=r"\$: Additional properties are not allowed \('extra' was unexpected\)"):
         lf.validate("/operator/command", {**lf.operator_command([0, 0], "kbd"), "extra": 1})
-    with pytest.raises(lf.PayloadError, match="expected boolean"):
+    with pytest.raises(lf.PayloadError, match=r"\$\.ended: 1 is not of type 'boolean'"):
         lf.validate("/operator/command", {**lf.operator_command([0, 0], "kbd"), "ended": 1})
+    # as the payloads are built in Python: an integer is an int, an array may be a tuple, bool is no number
+    assert lf.problems("/task/events", {**lf.task_event("tile_visited"), "index": 1.0}) == [
+        "$.index: 1.0 is not of type 'integer'"
+    ]
+    assert lf.problems("/operator/command", {**lf.operator_command([0, 0], "kbd"), "u_h": (0.5, 1)}) == []
+    assert lf.problems("/estimate/covariance", {"P": [0.0] * 9, "lambda_min_info": True}) == [
+        "$.lambda_min_info: True is not of type 'number'"
+    ]
+    # Foxglove's enums are oneOf consts: True is not the level 1, and the six fields are required
+    log = lf.log_message(0, 1, "m", "n")
+    assert lf.problems("/events", {**log, "level": True}) == [
+        "$.level: True is not valid under any of the given schemas"
+    ]
+    assert lf.problems("/events", {k: v for k, v in log.items() if k != "line"}) == ["$: 'line' is a required property"]
+    assert lf.problems("/events", {**log, "timestamp": {"sec": 1, "nsec": 10**9}}) == [
+        "$.timestamp.nsec: 1000000000 is greater than the maximum of 999999999"
+    ]
     with pytest.raises(lf.PayloadError, match="unknown topic"):
         lf.validate("/nope", {})
     # TrialOutcome allows additional properties

@@ -17,15 +17,9 @@ import pytest
 from mcap.reader import make_reader
 
 from experiment.log import format as lf
-from experiment.log.recording import (
-    EXISTS_MESSAGE,
-    PARTIAL_EXISTS_MESSAGE,
-    CorruptLogError,
-    TrialWriter,
-    partial_path,
-    read_trial,
-    salvage,
-)
+from experiment.log.format import partial_path
+from experiment.log.reader import CorruptLogError, read_trial, salvage
+from experiment.log.writer import EXISTS_MESSAGE, PARTIAL_EXISTS_MESSAGE, TrialWriter
 
 STEP_NS = 20_000_000  # 50 Hz
 
@@ -286,7 +280,7 @@ CHILD = textwrap.dedent(
     """
     import sys, time
     from experiment.log import format as lf
-    from experiment.log.recording import TrialWriter
+    from experiment.log.writer import TrialWriter
     md = lf.trial_metadata(pseudonym="P09", scenario="power_grid", condition="N", seed=1, attempt=1,
                            operator="keyboard", protocol_toml="a = 1\\n", software_version="0.1.0",
                            time_limit_s=90.0)
@@ -383,9 +377,9 @@ def test_damaged_chunk_is_skipped(good_file, tmp_path):
     copy = tmp_path / "damaged.mcap"
     copy.write_bytes(bytes(data))
     log = read_trial(copy)
-    assert log.salvaged
-    assert any("the MCAP reader failed" in x for x in log.notes)
-    assert any("damaged" in x for x in log.notes)
+    assert log.salvaged and log.damaged and not log.complete
+    assert log.damage[0].startswith(f"{copy}: chunk 3 of {len(chunks)} at byte {victim.chunk_start_offset} ")
+    assert log.notes[0] == log.damage[0]
     total = sum(map(len, written.values()))
     assert 0 < log.message_count < total
     assert log.metadata == metadata()

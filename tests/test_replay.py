@@ -18,7 +18,8 @@ from experiment.app import cli
 from experiment.app import replay_commands as replay_cli
 from experiment.devices import SimulatedDevice
 from experiment.log import format as lf
-from experiment.log.recording import TrialWriter, read_trial
+from experiment.log.reader import read_trial
+from experiment.log.writer import TrialWriter
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import load_protocol, parse_protocol, protocols_dir
 from experiment.replay.player import player_data, write_gif, write_html

@@ -13,7 +13,7 @@ import pytest
 
 from experiment.devices import ReplayDevice, SimulatedDevice
 from experiment.log import format as lf
-from experiment.log.recording import CorruptLogError, read_trial, salvage
+from experiment.log.reader import CorruptLogError, read_trial, salvage
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import load_protocol, parse_protocol, protocols_dir
 from experiment.trial import run_trial

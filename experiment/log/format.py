@@ -1,9 +1,9 @@
 """The navstudy trial-log contract: topics, schemas, metadata keys and payload builders (pure data).
 
-Every trial writes one MCAP file (see ``experiment.log.recording``). Its messages are JSON
-(``message_encoding = "json"``) and every channel has a JSON schema (``schema_encoding =
+Every trial writes one MCAP file (written by ``experiment.log.writer``, read by ``experiment.log.reader``).
+Its messages are JSON (``message_encoding = "json"``) and every channel has a JSON schema (``schema_encoding =
 "jsonschema"``). Where a Foxglove well-known type fits, the channel uses it under its exact name with
-its exact published JSON schema (the verbatim files in ``experiment/schemas/``), so the Foxglove app
+its exact published JSON schema (the verbatim files in ``experiment/log/schemas/``), so the Foxglove app
 shows a trial with no set-up; the navstudy-specific types are defined here (``navstudy.*``).
 
 Time: ``log_time`` = ``publish_time`` = simulated nanoseconds since the trial started. Foxglove
@@ -53,10 +53,17 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from collections.abc import Iterable, Mapping, Sequence
 from datetime import UTC, datetime
+from functools import cache
 from importlib import resources
+from pathlib import Path
 from typing import Any
+
+import orjson
+from jsonschema import Draft202012Validator, ValidationError, validators
+from jsonschema.validators import validator_for
 
 FORMAT_VERSION = "1"
 """Version of this log contract; stored in the metadata as ``format_version``."""
@@ -67,6 +74,16 @@ MCAP_PROFILE = ""
 """MCAP header profile: none (JSON messages need no profile)."""
 
 WORLD_FRAME = "world"
+
+PARTIAL_SUFFIX = ".partial"
+"""A trial is written to ``NAME.mcap.partial`` and renamed to ``NAME.mcap`` when it ends normally."""
+
+
+def partial_path(path: os.PathLike | str) -> Path:
+    """``NAME.mcap`` -> ``NAME.mcap.partial`` (where a trial is written until it closes normally)."""
+    path = Path(path)
+    return path.with_name(path.name + PARTIAL_SUFFIX)
+
 
 # --------------------------------------------------------------------------------------------------
 # Metadata
@@ -177,7 +194,7 @@ FOXGLOVE_EXTRA_REQUIRED: dict[str, tuple[str, ...]] = {
     "foxglove.Log": ("timestamp", "level", "message", "name", "file", "line"),
 }
 """Top-level fields ``validate`` also requires: the release snapshot of foxglove.Log has no
-``required`` list, newer foxglove-sdk versions require these six (see experiment/schemas/README.md)."""
+``required`` list, newer foxglove-sdk versions require these six (see experiment/log/schemas/README.md)."""
 
 
 def _num(desc: str) -> dict:
@@ -378,6 +395,33 @@ CHANNELS: dict[str, tuple[str, dict]] = {
 }
 """topic -> (schema name, JSON schema dict): every channel a trial log may hold."""
 
+# Live (wall-clock paced) trials only: the loop's own timing, once per simulated second and at the end
+# (written by experiment.live.LiveLoop; wall-clock measurements, so not re-simulated by replay).
+TOPIC_LIVE_TIMING = "/live/timing"
+_MS, _US = "over the steps since the last message, ms", "over the device-thread ticks since the last message, µs"
+LIVE_TIMING_SCHEMA = _obj(
+    "navstudy.LiveTiming",
+    "Timing of a live trial's control loop and device thread (wall clock). Drivers may add device_* counters.",
+    {
+        "wall_time_s": _num("Wall-clock time since the trial's first step, s."),
+        "steps": {"type": "integer", "description": "Control steps since the last message."},
+        **{f"step_latency_ms_{s}": _num(f"{s} of the step latency (step start to force handed over) {_MS}.")
+           for s in ("median", "p99", "max")},
+        **{f"jitter_ms_{s}": _num(f"{s} of |time between step starts - dt| {_MS}.") for s in ("median", "p99", "max")},
+        "overruns": {"type": "integer", "description": "Steps started over a period late since the last message."},
+        "overruns_total": {"type": "integer", "description": "Overruns since the trial started."},
+        "paused_s_total": _num("Wall time paused (Ctrl-C) since the trial started, s."),
+        "device_rate_hz": _num("Nominal rate of the device thread, Hz (0: no device thread)."),
+        "device_ticks": {"type": "integer", "description": "Device-thread ticks since the last message."},
+        **{f"device_period_us_{s}": _num(f"{s} of the device-thread tick period {_US}.")
+           for s in ("median", "p99", "max")},
+        "force_rendered_n": _vec(3, "Force the device thread renders now (clamped, ramped), N, device frame."),
+    },
+    additional=True,
+)
+NAVSTUDY_SCHEMAS[LIVE_TIMING_SCHEMA["title"]] = SCHEMAS[LIVE_TIMING_SCHEMA["title"]] = LIVE_TIMING_SCHEMA
+CHANNELS[TOPIC_LIVE_TIMING] = ("navstudy.LiveTiming", LIVE_TIMING_SCHEMA)
+
 PER_STEP_TOPICS = (
     TOPIC_TRUTH_POSE,
     TOPIC_ESTIMATE_POSE,
@@ -419,8 +463,10 @@ def encode(payload: Mapping[str, Any]) -> bytes:
     )
 
 
-def decode(data: bytes) -> dict:
-    return json.loads(data)
+def decode(data: bytes) -> Any:
+    """The payload of a message's JSON bytes (``orjson``: the same values as ``json.loads`` for what
+    ``encode`` writes; NaN, infinity and malformed JSON raise ``ValueError``)."""
+    return orjson.loads(data)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -716,89 +762,59 @@ def task_event(kind: str, index: int = -1, by: str = "", x: float = 0.0, y: floa
 
 
 # --------------------------------------------------------------------------------------------------
-# Validation (a light structural check: a subset of JSON Schema)
+# Validation (the jsonschema library, one cached validator per topic)
 # --------------------------------------------------------------------------------------------------
 
-_TYPES = {
-    "object": lambda v: isinstance(v, dict),
-    "array": lambda v: isinstance(v, list | tuple),
-    "string": lambda v: isinstance(v, str),
-    "boolean": lambda v: isinstance(v, bool),
-    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
-    "number": lambda v: isinstance(v, int | float) and not isinstance(v, bool),
-    "null": lambda v: v is None,
-}
+
+def _finite_number(_checker: Any, value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _same(a: Any, b: Any) -> bool:
-    return a == b and isinstance(a, bool) == isinstance(b, bool)
+def _strict_integer(_checker: Any, value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
-def schema_problems(schema: Mapping[str, Any], value: Any, where: str = "$") -> list[str]:
-    """Structural problems of ``value`` against ``schema`` (empty: none).
+def _array(_checker: Any, value: Any) -> bool:
+    return isinstance(value, list | tuple)
 
-    Checks type, required, properties, additionalProperties (false), items, minItems/maxItems, enum,
-    const, oneOf (exactly one alternative), minimum/maximum, and that numbers are finite. Ignores
-    annotations and anything else.
-    """
-    out: list[str] = []
-    t = schema.get("type")
-    if t is not None:
-        types = [t] if isinstance(t, str) else list(t)
-        if not any(_TYPES[x](value) for x in types):
-            return [f"{where}: expected {'/'.join(types)}, got {type(value).__name__}"]
-    if "const" in schema and not _same(value, schema["const"]):
-        out.append(f"{where}: expected {schema['const']!r}, got {value!r}")
-    if "enum" in schema and not any(_same(value, e) for e in schema["enum"]):
-        out.append(f"{where}: {value!r} is not one of {schema['enum']}")
-    if "oneOf" in schema:
-        matches = sum(1 for alt in schema["oneOf"] if not schema_problems(alt, value, where))
-        if matches != 1:
-            out.append(f"{where}: {value!r} matches {matches} of the {len(schema['oneOf'])} alternatives, not 1")
-    if isinstance(value, float) and not math.isfinite(value):
-        out.append(f"{where}: {value!r} is not a finite number")
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        if "minimum" in schema and value < schema["minimum"]:
-            out.append(f"{where}: {value!r} < minimum {schema['minimum']}")
-        if "maximum" in schema and value > schema["maximum"]:
-            out.append(f"{where}: {value!r} > maximum {schema['maximum']}")
-    if isinstance(value, dict):
-        props = schema.get("properties", {})
-        missing = [k for k in schema.get("required", ()) if k not in value]
-        if missing:
-            out.append(f"{where}: missing required {', '.join(missing)}")
-        for k, v in value.items():
-            if k in props:
-                out.extend(schema_problems(props[k], v, f"{where}.{k}"))
-            elif schema.get("additionalProperties", True) is False:
-                out.append(f"{where}: unexpected property {k!r}")
-    if isinstance(value, list | tuple):
-        if "minItems" in schema and len(value) < schema["minItems"]:
-            out.append(f"{where}: {len(value)} items, expected at least {schema['minItems']}")
-        if "maxItems" in schema and len(value) > schema["maxItems"]:
-            out.append(f"{where}: {len(value)} items, expected at most {schema['maxItems']}")
-        items = schema.get("items")
-        if isinstance(items, dict):
-            for i, v in enumerate(value):
-                out.extend(schema_problems(items, v, f"{where}[{i}]"))
-    return out
+
+_PAYLOAD_TYPES = Draft202012Validator.TYPE_CHECKER.redefine_many(
+    {"number": _finite_number, "integer": _strict_integer, "array": _array}
+)
+"""JSON types as the payloads are built in Python: a number is finite (the encoder refuses NaN and
+infinity), an integer is an ``int`` (``1.0`` would be written as ``1.0``), an array a list or a tuple."""
 
 
 class PayloadError(ValueError):
     """A payload does not fit its topic's schema."""
 
 
+@cache
+def _validator(topic: str) -> Any:
+    """The jsonschema validator of a topic's schema (its declared draft, Draft 2020-12 when it declares
+    none), with the Foxglove fields of ``FOXGLOVE_EXTRA_REQUIRED`` added to ``required``."""
+    name, schema = CHANNELS[topic]
+    extra = [k for k in FOXGLOVE_EXTRA_REQUIRED.get(name, ()) if k not in schema.get("required", ())]
+    if extra:
+        schema = {**schema, "required": [*schema.get("required", ()), *extra]}
+    base = validator_for(schema, default=Draft202012Validator)
+    base.check_schema(schema)
+    return validators.extend(base, type_checker=_PAYLOAD_TYPES)(schema)
+
+
+def _message(error: ValidationError) -> str:
+    value = error.instance
+    if error.validator == "type" and isinstance(value, float) and not math.isfinite(value):
+        return f"{error.json_path}: {value!r} is not a finite number"
+    return f"{error.json_path}: {error.message}"
+
+
 def problems(topic: str, payload: Any) -> list[str]:
-    """What is wrong with ``payload`` for ``topic`` (empty list: nothing)."""
+    """What is wrong with ``payload`` for ``topic`` (empty list: nothing); each problem starts with the
+    JSON path of the field (``$.pose.orientation: 'w' is a required property``)."""
     if topic not in CHANNELS:
         return [f"unknown topic {topic!r}; the log has: {', '.join(CHANNELS)}"]
-    name, schema = CHANNELS[topic]
-    out = schema_problems(schema, payload)
-    if isinstance(payload, dict):
-        missing = [k for k in FOXGLOVE_EXTRA_REQUIRED.get(name, ()) if k not in payload]
-        if missing:
-            out.append(f"$: missing required {', '.join(missing)}")
-    return out
+    return [_message(e) for e in _validator(topic).iter_errors(payload)]
 
 
 def validate(topic: str, payload: Any) -> None:

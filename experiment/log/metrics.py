@@ -51,7 +51,7 @@ from experiment.log import format as lf
 from experiment.protocol import SCENARIOS, Layout, PowerGridConfig, ProtocolError, parse_protocol, scenario_kind
 
 if TYPE_CHECKING:
-    from experiment.log.recording import TrialLog
+    from experiment.log.trial_log import TrialLog
 
 
 @dataclass

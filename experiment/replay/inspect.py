@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from experiment.log import format as lf
-from experiment.log.recording import TrialLog
+from experiment.log.reader import TrialLog
 from experiment.replay.verify import METRIC_ROWS, format_metric, load_trial, status_line, trial_metrics
 
 __all__ = ["format_inspection", "inspect_trial"]

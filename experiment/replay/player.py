@@ -36,7 +36,7 @@ import jinja2
 
 from experiment.errors import UserError
 from experiment.log import format as lf
-from experiment.log.recording import TrialLog
+from experiment.log.reader import TrialLog
 from experiment.replay.verify import METRIC_ROWS, format_metric, load_trial, logged_protocol, status_line, trial_metrics
 
 __all__ = ["GIF_MAX_FRAMES", "player_data", "player_html", "write_gif", "write_html"]

@@ -48,7 +48,8 @@ from experiment.devices import InputExhaustedError, ReplayDevice
 from experiment.errors import UserError
 from experiment.log import format as lf
 from experiment.log.metrics import COUNT_METRICS, METRIC_TOPICS, compute_metrics, log_data
-from experiment.log.recording import CorruptLogError, TrialLog, partial_path, read_trial
+from experiment.log.format import partial_path
+from experiment.log.reader import CorruptLogError, TrialLog, read_trial
 from experiment.operators.model import Command, Observation
 from experiment.protocol import Protocol, ProtocolError, parse_protocol
 from experiment.trial import TrialInfo, TrialResult, run_trial

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from experiment.log import format as lf
-from experiment.log.recording import TrialWriter
+from experiment.log.writer import TrialWriter
 from participants.registry import QuestionnaireAnswers, Registry
 from participants.study import load_study
 
