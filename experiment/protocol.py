@@ -559,7 +559,8 @@ def _describe(error: dict[str, Any], root: type[BaseModel], prefix: tuple) -> st
     if kind == "missing":
         if field is not None and isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel):
             needed = [k for k, f in field.annotation.model_fields.items() if f.is_required()]
-            return f"[{loc[-1]}]: missing section (its keys {', '.join(needed)} have no default)"
+            keys = f"its key {needed[0]} has" if len(needed) == 1 else f"its keys {', '.join(needed)} have"
+            return f"[{loc[-1]}]: missing section ({keys} no default)"
         note = f" ({field.description})" if field is not None and field.description else ""
         return f"{where}: missing{note}"
     if kind in _BOUNDS:

@@ -122,6 +122,15 @@ def test_bad_protocols_name_file_key_value_and_expectation(edit, message):
     assert "pydantic" not in str(info.value) and "Input should" not in str(info.value)
 
 
+def test_missing_sections_say_which_keys_they_need():
+    with pytest.raises(ProtocolError) as info:
+        parse_protocol('[protocol]\nscenario = "power_grid"\ntime_limit_s = 90\n', "f.toml")
+    assert str(info.value).splitlines() == [
+        "f.toml: [world]: missing section (its keys true_start, estimated_start have no default)",
+        "f.toml: [path]: missing section (its key user_task has no default)",
+    ]
+
+
 def test_several_problems_one_line_each():
     text = GOOD.replace("mu = -10.0", "mu = 3").replace("samples = 64", "samples = 8").replace("beta = 1.0", "bta = 1")
     with pytest.raises(ProtocolError) as info:
