@@ -21,8 +21,8 @@ from experiment.devices.mapping import DeviceConfig, force_to_device, handle_to_
 from experiment.devices.thread import DeviceThread
 from experiment.operators.model import Command, Observation
 
-SWITCH_INTERVAL_S = 0.0005
-"""While a device thread runs, the interpreter hands the GIL over every 0.5 ms (instead of 5 ms), so the
+SWITCH_INTERVAL_S = 0.0002
+"""While a device thread runs, the interpreter hands the GIL over every 0.2 ms (instead of 5 ms), so the
 thread's 1 kHz tick is not held up by the control loop's Python code."""
 
 

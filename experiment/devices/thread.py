@@ -18,6 +18,7 @@ thread's last act is a zero force.
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -39,6 +40,21 @@ def state_problem(state: HandleState, workspace: tuple[float, float, float]) -> 
     return None
 
 
+REALTIME_PRIORITY = 10
+"""SCHED_FIFO priority the device thread asks for (Linux; granted to root or with CAP_SYS_NICE / an
+rtprio limit, as haptics labs usually set up): the thread then runs on time even on a busy machine. It
+sleeps between ticks, so it takes a few per cent of one core."""
+
+
+def _realtime_priority() -> bool:
+    """Ask for real-time scheduling for the calling thread; False when not allowed (it then runs as is)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+    except (AttributeError, OSError):
+        return False
+    return True
+
+
 class DeviceThread:
     """Runs ``driver`` at ``driver.rate_hz`` in a daemon thread (module docstring)."""
 
@@ -56,6 +72,7 @@ class DeviceThread:
         self.rendered = ZERO
         self.ticks = 0
         self.overruns = 0
+        self.realtime = False  # whether the thread got real-time scheduling
         self._target = ZERO
         self._fresh_at: float | None = None
         self._beat: float | None = None
@@ -85,8 +102,9 @@ class DeviceThread:
         self._ramp_in_at = now
 
     def heartbeat(self) -> None:
-        """The control loop is alive (called once per control step)."""
-        self._beat = self.clock()
+        """The control loop is alive (called once per control step; counts from :meth:`arm` on)."""
+        if self._ramp_in_at is not None:
+            self._beat = self.clock()
 
     def set_force(self, force: tuple[float, float, float]) -> None:
         """The newest force the controller wants, N, device frame (clamped and ramped by the thread)."""
@@ -186,6 +204,7 @@ class DeviceThread:
             pass
 
     def _run(self) -> None:
+        self.realtime = _realtime_priority()
         period = 1.0 / float(self.driver.rate_hz)
         due = self.clock()
         last = None
