@@ -109,9 +109,17 @@ class WorldSection(_Section):
     estimated_start: Pose = Field(description="the EKF's initial estimate [x, y, θ] (m, m, rad)")
     initial_covariance_diag: Annotated[tuple[Positive, ...], Field(min_length=3, max_length=3)] = Field(
         (1.0, 1.0, 0.25), description="P0 = diag(…), m², m², rad² (each > 0: P0 positive definite)")
+    measurement_variance_rate: Annotated[Number, Field(gt=0.0, le=MAX_CONTROL_HZ)] | None = Field(
+        None, description="Hz: measurement_variance is that of one reading at this rate (a reading at f_m has "
+                          "r · f_m / this); left out: r per reading at any rate (older logs)")
     actuation_noise_std: Annotated[tuple[Annotated[Number, Field(ge=0.0, le=100.0)], ...],
                                    Field(min_length=2, max_length=2)] = Field(
-        (0.02, 0.02), description="std of the per-step noise on (v, ω) of the real robot, m/s and rad/s")
+        (0.02, 0.02), description="std of the per-step noise on (v, ω) of the real robot, m/s and rad/s "
+                                  "(used when actuation_noise_density is left out)")
+    actuation_noise_density: Annotated[tuple[Annotated[Number, Field(ge=0.0, le=100.0)], ...],
+                                       Field(min_length=2, max_length=2)] | None = Field(
+        None, description="variance per second of the actuation noise on (v, ω), m²/s and rad²/s: the world "
+                          "then does not depend on the control rate; left out: actuation_noise_std per step")
 
     @model_validator(mode="after")
     def _d1_below_d2(self) -> WorldSection:
@@ -153,11 +161,16 @@ class ControllerSection(_Section):
     k_cg: Number = Field(2.0, gt=0.0, le=1000.0, description="gain of the CG ascent (task 5)")
     cg_rate_max: Number = Field(1.0, gt=0.0, le=100.0, description="cap on the CG step, m/s")
     point_rate_max: Number = Field(2.0, gt=0.0, le=100.0, description="cap on any control point's speed, m/s")
+    saturation: Literal["uniform", "stack"] = Field(
+        "uniform", description="how the speed cap is met: 'uniform' slows the whole step (older logs), 'stack' "
+                               "takes speed from the lowest priority first (experiment.control.saturation)")
     # left out = no leash (eq. (10) as written), so protocols logged before the key existed re-simulate exactly
     user_leash: Annotated[Number, Field(gt=0.0, le=MAX_COORDINATE)] | None = Field(
         None, description="largest distance of usr_d from the controlled point (anti-windup of eq. (10)), m; "
                           "left out: no leash, eq. (10) as written")
     v_min: Number = Field(0.15, gt=0.0, le=100.0, description="flatness-regularity threshold, m/s")
+    v_guard: Number = Field(0.0, ge=0.0, le=10.0, description="divisions by v use max(v, v_guard) near the "
+                                                            "flatness singularity v = 0, m/s (0: none, older logs)")
     beta: Number = Field(1.0, gt=0.0, le=1000.0, description="feedback gain β of eq. (5)")
     feedback_projection: Literal["user", "paper"] = Field(
         "user", description="'user': β J₄ (N₃ − N₄) ∇; 'paper': eq. (5) literally (see experiment.control.controller)")

@@ -140,7 +140,7 @@ def test_several_problems_one_line_each():
         "f.toml: path.samples: must be ≥ 16, got 8",
         "f.toml: controller.mu: must be < -1, got 3",
         "f.toml: controller.bta: unknown key; the keys of [controller] are mu, k_coherency, k_regularity, k_length, "
-        "k_user, k_cg, cg_rate_max, point_rate_max, user_leash, v_min, beta, feedback_projection",
+        "k_user, k_cg, cg_rate_max, point_rate_max, saturation, user_leash, v_min, v_guard, beta, feedback_projection",
     ]
 
 
@@ -231,6 +231,23 @@ def test_user_leash_is_shipped_and_a_protocol_without_it_has_eq_10_as_written():
         parse_protocol(text.replace("user_leash = 1.0", "user_leash = -1.0"), "bad")
 
 
+def test_the_newer_noise_and_saturation_keys_default_to_what_older_logs_ran_with():
+    from experiment.control.saturation import SATURATION_RULES
+    from experiment.protocol import ControllerSection
+
+    c, plant = controller_config(load_protocol("power_grid")), plant_config(load_protocol("power_grid"))
+    assert (c.saturation, c.v_guard, c.measurement_variance_rate, plant.actuation_noise_density) == (
+        "uniform", 0.0, None, None)
+    text = GOOD.replace("beta = 1.0", 'beta = 1.0\nsaturation = "stack"\nv_guard = 0.01').replace(
+        "actuation_noise_std = [0.05, 0.25]",
+        "actuation_noise_std = [0.05, 0.25]\nactuation_noise_density = [0.05, 1.25]\nmeasurement_variance_rate = 20")
+    p = parse_protocol(text, "newer.toml")
+    c, plant = controller_config(p), plant_config(p)
+    assert (c.saturation, c.v_guard, c.measurement_variance_rate, plant.actuation_noise_density) == (
+        "stack", 0.01, 20.0, (0.05, 1.25))
+    assert set(ControllerSection.model_fields["saturation"].annotation.__args__) == set(SATURATION_RULES)
+
+
 def test_with_time_limit_rewrites_the_text():
     p = load_protocol("power_grid")
     q = p.with_time_limit(8.0)
@@ -269,12 +286,14 @@ def test_protocol_command_prints_the_schema_and_summarises_a_file(tmp_path: Path
     assert _run_protocol_command(["protocol", "power_grid"]) == 0
     out = capsys.readouterr().out
     assert "power_grid.toml: a valid protocol" in out and "4 switches at (2, 2), (-2, 2), (-2, -2), (2, -2)" in out
-    assert "control at 20 Hz (1800 steps)" in out and "defaults used: none" in out
+    assert "control at 20 Hz (1800 steps)" in out and "\n  defaults used: " in out
     f = tmp_path / "short.toml"
     f.write_text(GOOD_2.replace("[recording]\npath_hz = 1.0\nscene_hz = 2.0\n", "").replace("samples = 64\n", ""))
     assert _run_protocol_command(["protocol", str(f)]) == 0
     out = capsys.readouterr().out
-    assert "100 tiles (10 × 10)" in out and "defaults used: path.samples, [recording]" in out
+    defaults = out.split("defaults used: ")[1].strip().split(", ")
+    assert "100 tiles (10 × 10)" in out and {"path.samples", "[recording]"} <= set(defaults)
+    assert not {"path.length", "infrastructure_monitoring.tile_centres", "[power_grid]"} & set(defaults)
     f.write_text(GOOD.replace("mu = -10.0", "mu = 3"))
     with pytest.raises(UserError, match=r"short.toml: controller.mu: must be < -1, got 3"):
         _run_protocol_command(["protocol", str(f)])

@@ -42,6 +42,7 @@ def controller_config(protocol: Protocol) -> ControllerConfig:
         user_task=path.user_task,
         point_ahead=path.point_ahead_s,
         measurement_rate=rates.control_hz / rates.measurement_every,
+        measurement_variance_rate=c.world.measurement_variance_rate,
         user_leash=math.inf if ctl.user_leash is None else ctl.user_leash,  # left out: eq. (10) as written
         **gains,
     )
@@ -54,6 +55,7 @@ def plant_config(protocol: Protocol) -> PlantConfig:
         dt=protocol.dt,
         measurement_every=rates.measurement_every,
         actuation_noise_std=w.actuation_noise_std,
+        actuation_noise_density=w.actuation_noise_density,
         q0_true=w.true_start,
         q0_estimate=w.estimated_start,
         P0_diag=w.initial_covariance_diag,
