@@ -224,10 +224,10 @@ def test_an_unreadable_registry_stops_the_report_with_a_message(built, tmp_path,
 
 def test_the_page_escapes_what_comes_from_the_data(built, tmp_path):
     st, _ = built
-    data = tmp_path / "study <b>&</b>"
+    data = tmp_path / "study <b>&'x\""
     shutil.copytree(st.data, data, ignore=shutil.ignore_patterns("report"))
     res = build_report(data, tmp_path / "out", draw=False)
     text = res.html.read_text(encoding="utf-8")
-    assert "<b>&</b>" not in text
-    assert "<title>" + SIMULATED_NOTICE + " — navstudy report — study &lt;b&gt;&amp;&lt;/b&gt;</title>" in text
-    assert f"<code>{html.escape(str(data))}</code>" in text
+    assert "<b>&" not in text
+    assert "<title>" + SIMULATED_NOTICE + " — navstudy report — study &lt;b&gt;&amp;&#39;x&#34;</title>" in text
+    assert html.unescape(text.split("<code>", 1)[1].split("</code>", 1)[0]) == str(data)
