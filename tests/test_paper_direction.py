@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 
 import pytest
 
@@ -92,7 +91,7 @@ def test_simulated_study_reproduces_the_direction_of_the_paper():
 def test_one_short_trial_of_each_scenario_is_sane():
     for scenario, limit in (("power_grid", 8.0), ("infrastructure_monitoring", 10.0)):
         protocol = load_protocol(scenario)
-        protocol = replace(protocol, time_limit=limit, task=replace(protocol.task, time_limit=limit))
+        protocol = protocol.with_time_limit(limit)
         device = SimulatedDevice(sample_operator_params(3), OPERATOR[scenario], 1003)
         outcome = run_trial(protocol, "CG-H", 3, device).outcome
         for key in COMMON + EXTRA[scenario] + ("duration_s", "completed", "ended_by"):
