@@ -146,6 +146,7 @@ class _Messages:
         self.raw: dict[int, list[tuple[int, bytes]]] = {}  # wanted channel id -> [(log time, JSON bytes)]
         self.count = 0  # messages seen, every topic
         self.orphans = 0  # messages of a channel not (yet) defined
+        self.first_orphan_ns: int | None = None
 
     def add(self, records: Iterable[McapRecord]) -> None:
         for rec in records:
@@ -157,6 +158,7 @@ class _Messages:
                     raw.append((rec.log_time, rec.data))
                 elif rec.channel_id not in self.channels:
                     self.orphans += 1
+                    self.first_orphan_ns = _earliest(self.first_orphan_ns, rec.log_time)
             elif kind is Channel and rec.id not in self.channels:
                 self.channels[rec.id] = rec
                 if self.wanted is None or rec.topic in self.wanted:
@@ -165,20 +167,24 @@ class _Messages:
                 self.schemas.setdefault(rec.id, rec.name)
 
 
-def _decode(raw: list[tuple[int, bytes]]) -> tuple[list[tuple[int, Any]], int]:
-    """The decoded messages and how many could not be decoded."""
+def _earliest(a: int | None, b: int | None) -> int | None:
+    return b if a is None else a if b is None else min(a, b)
+
+
+def _decode(raw: list[tuple[int, bytes]]) -> tuple[list[tuple[int, Any]], list[int]]:
+    """The decoded messages, and the log times of those that could not be decoded."""
     decode = lf.decode
     try:
-        return [(t, decode(d)) for t, d in raw], 0
+        return [(t, decode(d)) for t, d in raw], []
     except ValueError:
         pass
-    out = []
+    out, dropped = [], []
     for t, d in raw:
         try:
             out.append((t, decode(d)))
         except ValueError:
-            continue
-    return out, len(raw) - len(out)
+            dropped.append(t)
+    return out, dropped
 
 
 def _assemble(path: Path, acc: _Messages, metadata: dict[str, str] | None, **flags: bool) -> TrialLog:
@@ -187,9 +193,10 @@ def _assemble(path: Path, acc: _Messages, metadata: dict[str, str] | None, **fla
     bad: dict[str, int] = {}
     for cid, raw in acc.raw.items():
         channel = acc.channels[cid]
-        msgs, n_bad = _decode(raw) if channel.message_encoding == lf.MESSAGE_ENCODING else ([], len(raw))
-        if n_bad:
-            bad[channel.topic] = bad.get(channel.topic, 0) + n_bad
+        msgs, dropped = _decode(raw) if channel.message_encoding == lf.MESSAGE_ENCODING else ([], [t for t, _ in raw])
+        if dropped:
+            bad[channel.topic] = bad.get(channel.topic, 0) + len(dropped)
+            log.gap_from_ns = _earliest(log.gap_from_ns, min(dropped))
         if msgs:
             log.messages.setdefault(channel.topic, []).extend(msgs)
             log.schemas.setdefault(channel.topic, acc.schemas.get(channel.schema_id, ""))
@@ -201,6 +208,7 @@ def _assemble(path: Path, acc: _Messages, metadata: dict[str, str] | None, **fla
     )
     if acc.orphans:
         log.damage.append(f"{path}: {acc.orphans} message(s) of a channel the file does not define were dropped")
+        log.gap_from_ns = _earliest(log.gap_from_ns, acc.first_orphan_ns)
     log.notes.extend(_contract_notes(log, metadata is not None))
     return log
 
@@ -404,6 +412,7 @@ def _report(path: Path, w: _Walk, log: TrialLog) -> None:
     """Damage lines and notes: which chunks or records failed, what was cut off, what was kept."""
     topics = {cid: ch.topic for cid, ch in w.acc.channels.items()}
     log.damage.extend(_bad_chunk_line(path, b, w.chunks, topics) for b in w.bad)
+    log.gap_from_ns = _earliest(log.gap_from_ns, min((b.start_ns for b in w.bad), default=None))
     if w.data_crc is not None:
         e = w.data_crc
         log.damage.append(f"{path}: the data section failed its CRC check (stored {e.expected:#010x}, computed "
@@ -413,6 +422,7 @@ def _report(path: Path, w: _Walk, log: TrialLog) -> None:
     if w.whole and not w.bad and stats is not None and stats.message_count != w.acc.count:
         log.damage.append(f"{path}: the file's statistics count {stats.message_count} messages, its records hold "
                           f"{w.acc.count}: a record is damaged (a chunk was skipped, or the statistics are wrong)")
+        log.gap_from_ns = 0  # where the hole is cannot be told
     if w.stop is not None and w.ends_whole:
         log.damage.append(f"{path}: the record at byte {w.stop_at} could not be read ({type(w.stop).__name__}: "
                           f"{w.stop}); the remaining {unread} bytes of the file were not read")

@@ -55,6 +55,11 @@ class TrialLog:
     last_log_time_ns: int | None = None
     """The latest log time among the messages read (None if there are none)."""
     damage: list[str] = field(default_factory=list)
+    gap_from_ns: int | None = None
+    """The earliest log time at which messages were dropped inside the file (a damaged chunk's first log
+    time, an undecodable message's): the messages before it are a gap-free prefix of what was written,
+    the ones after it have a hole. None: nothing was dropped before the end of what was read (an intact
+    file, or one that is only cut off). Replay and verification should use only the prefix."""
     indexed: bool = False
     """Read through the file's index (summary and chunk index): the file was whole. False: read record
     by record from the start (a cut or damaged file, or one whose index could not be used)."""

@@ -59,6 +59,7 @@ def test_one_flipped_byte_in_a_chunk_is_named_and_only_that_chunk_is_dropped(tri
     assert int(m[4]) == lost and m[5].split(", ") == sorted(lf.PER_STEP_TOPICS[:4])
     assert log.notes[0] == line and log.notes[1].startswith("damaged: 1 of")
     assert log.lost_bytes >= victim.chunk_length
+    assert log.gap_from_ns == victim.message_start_time  # what comes before it is a gap-free prefix
     assert salvage(bad).messages == log.messages
 
 
@@ -92,6 +93,7 @@ def test_two_damaged_chunks_and_a_cut(trial, tmp_path):
     assert any(n.startswith(f"stopped at a record cut off at byte {last.chunk_start_offset}") for n in log.notes)
     kept = logkit.expected_without(logkit.expected_without(written, a), b)
     assert log.messages == {t: [m for m in v if m[0] < last.message_start_time] for t, v in kept.items()}
+    assert log.gap_from_ns == a.message_start_time
 
 
 def test_a_cut_file_is_salvaged_up_to_the_last_whole_chunk_and_is_not_damaged(trial, tmp_path):
@@ -103,7 +105,7 @@ def test_a_cut_file_is_salvaged_up_to_the_last_whole_chunk_and_is_not_damaged(tr
         cut.write_bytes(path.read_bytes()[:where])
         log = read_trial(cut)
         assert log.salvaged and not log.complete and not log.damaged and log.damage == []
-        assert log.notes[0].startswith("no footer")
+        assert log.notes[0].startswith("no footer") and log.gap_from_ns is None
         end = chunks[2].message_end_time  # three whole chunks are kept
         assert log.messages == {t: [m for m in v if m[0] <= end] for t, v in written.items() if v[0][0] <= end}
 
@@ -138,6 +140,7 @@ def test_a_chunk_hidden_behind_an_unknown_opcode_is_caught_by_the_statistics(tri
     log = read_trial(bad)
     assert log.damaged and not log.complete
     assert "statistics count" in log.damage[0] and str(bad) in log.damage[0]
+    assert log.gap_from_ns == 0  # the hole cannot be placed: no prefix is vouched for
     assert log.messages == logkit.expected_without(written, victim)
 
 
@@ -166,7 +169,7 @@ def test_the_data_section_crc_is_checked_where_the_writer_stored_one(tmp_path):
     log = read_trial(bad)
     assert log.damaged and not log.complete
     assert log.damage[0].startswith(f"{bad}: the data section failed its CRC check (stored 0x")
-    assert len(log.messages[lf.TOPIC_TRUTH_POSE]) == 3  # the chunks themselves are intact
+    assert len(log.messages[lf.TOPIC_TRUTH_POSE]) == 3 and log.gap_from_ns is None  # the chunks are intact
 
 
 def test_undecodable_messages_are_damage(tmp_path):
@@ -174,7 +177,7 @@ def test_undecodable_messages_are_damage(tmp_path):
     log = read_trial(path)
     assert log.damaged and not log.complete
     assert log.damage == [f"{path}: 2 message(s) on /truth/pose could not be decoded as JSON and were dropped"]
-    assert log.times(lf.TOPIC_TRUTH_POSE) == [1]
+    assert log.times(lf.TOPIC_TRUTH_POSE) == [1] and log.gap_from_ns == 0
 
 
 @pytest.fixture(scope="module")
@@ -186,7 +189,8 @@ def tiny(tmp_path_factory) -> tuple[Path, dict, Path]:
 
 def _check_trustworthy(path: Path, written: dict) -> None:
     """Whatever the damage: no exception but CorruptLogError; a complete log holds exactly what was written;
-    anything else is salvaged and holds only written messages, in order."""
+    anything else is salvaged, holds only written messages, in order, and before ``gap_from_ns`` exactly a
+    prefix of them."""
     try:
         log = read_trial(path)
     except CorruptLogError:
@@ -198,6 +202,8 @@ def _check_trustworthy(path: Path, written: dict) -> None:
     assert set(log.messages) <= set(written)
     for topic, msgs in log.messages.items():
         assert logkit.is_subsequence(msgs, written[topic]), topic
+        before = [m for m in msgs if log.gap_from_ns is None or m[0] < log.gap_from_ns]
+        assert before == written[topic][: len(before)], topic
     assert all(line.startswith(f"{path}: ") for line in log.damage)
 
 
