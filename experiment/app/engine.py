@@ -1,0 +1,277 @@
+"""The engine that fans work out: one task per trial (or per batch of simulated studies) on Dask.
+
+A task is a pure function of its inputs, so it is named by them: :func:`content_key` hashes the inputs
+(for a trial: the protocol text, the condition, the seed, the operator's parameters and seed, and the
+build id of the code — :func:`experiment.build_id`) and :class:`ResultCache` keeps each result under that
+hash in a content-addressed folder (``<cache>/<kind>/<2 hex>/<64 hex>.json``, written atomically). A
+result found there is never computed again; a change of protocol, seed or code changes the hash.
+
+:class:`Engine` runs the jobs whose results are not cached:
+
+* by default on an embedded :class:`distributed.LocalCluster` of this machine's cores (worker
+  processes, one thread each — a trial is CPU-bound Python), bound to 127.0.0.1, no dashboard;
+* with ``scheduler="tcp://HOST:PORT"`` (or the path of a scheduler file written by
+  ``dask scheduler --scheduler-file``) on an existing Dask cluster, whose workers must run the same
+  build (checked when the engine connects; the cache would otherwise mix the results of two builds).
+
+The cluster is started only when something is left to compute, so a fully cached run starts none.
+Results stream back as they finish (:func:`distributed.as_completed`, a tqdm bar on a terminal) and each
+is written to the cache the moment it arrives. A worker that dies loses only the task it was running:
+the scheduler gives it to another worker (up to ``distributed.scheduler.allowed-failures`` times), and a
+task that raised is tried ``retries`` more times. Ctrl-C cancels what is still queued and raises
+:class:`Interrupted`, which says how much is done — all of it is in the cache, so running the same
+command again goes on from there.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import sys
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from experiment import build_id
+from experiment.errors import UserError
+
+__all__ = ["Engine", "EngineConfig", "Interrupted", "Job", "ResultCache", "RunStats", "content_key",
+           "default_cache_dir"]
+
+
+def content_key(kind: str, inputs: Mapping[str, Any]) -> str:
+    """SHA-256 (hex) of ``kind`` and the canonical JSON of ``inputs`` (sorted keys, exact float repr)."""
+    text = json.dumps({"kind": kind, "inputs": inputs}, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def default_cache_dir() -> Path:
+    """``$NAVSTUDY_CACHE``, else ``$XDG_CACHE_HOME/navstudy``, else ``~/.cache/navstudy``."""
+    if os.environ.get("NAVSTUDY_CACHE"):
+        return Path(os.environ["NAVSTUDY_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "navstudy"
+
+
+_MISSING = object()
+
+
+@dataclass(frozen=True)
+class ResultCache:
+    """A content-addressed folder of JSON results: ``root/kind/ab/abcdef….json``."""
+
+    root: Path
+
+    def path(self, kind: str, key: str) -> Path:
+        return Path(self.root) / kind / key[:2] / f"{key}.json"
+
+    def get(self, kind: str, key: str, default: Any = _MISSING) -> Any:
+        """The stored result, or ``default`` when there is none (or the file is unreadable)."""
+        try:
+            return json.loads(self.path(kind, key).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return default
+
+    def put(self, kind: str, key: str, value: Any) -> None:
+        """Store ``value`` (JSON) atomically: a reader never sees half a file."""
+        path = self.path(kind, key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                json.dump(value, fh, separators=(",", ":"))
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+@dataclass(frozen=True)
+class Job:
+    """One task: ``fn(*args)`` (top-level, picklable), named by ``key`` (:func:`content_key` of its inputs)."""
+
+    key: str
+    fn: Callable[..., Any]
+    args: tuple = ()
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    """Where the work runs. ``scheduler``: None (embedded LocalCluster), ``tcp://HOST:PORT`` or a scheduler
+    file. ``workers``: LocalCluster size (default: the machine's cores). ``processes=False`` runs the
+    LocalCluster's workers as threads of this process (tests). ``retries``: extra tries of a task that
+    raised. ``progress``: a bar on stderr (None: only when stderr is a terminal)."""
+
+    scheduler: str | None = None
+    workers: int | None = None
+    processes: bool = True
+    retries: int = 2
+    progress: bool | None = None
+    cache_dir: Path | None = None
+
+
+@dataclass
+class RunStats:
+    """What a run did: ``cached`` results read back, ``computed`` tasks run, per kind."""
+
+    cached: dict[str, int] = field(default_factory=dict)
+    computed: dict[str, int] = field(default_factory=dict)
+
+    def add(self, kind: str, cached: int, computed: int) -> None:
+        self.cached[kind] = self.cached.get(kind, 0) + cached
+        self.computed[kind] = self.computed.get(kind, 0) + computed
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a run: ``done`` of ``total`` results are in the cache (the rest were cancelled). A
+    KeyboardInterrupt, so a caller that does not handle it still stops as on Ctrl-C."""
+
+    def __init__(self, kind: str, done: int, total: int, cache: Path):
+        self.kind, self.done, self.total, self.cache = kind, done, total, cache
+        super().__init__(f"interrupted: {done} of {total} {kind} results done and kept in {cache}; "
+                         "run the same command again to go on from there")
+
+
+def _worker_build() -> str:
+    from experiment import build_id as worker_build_id
+
+    return worker_build_id()
+
+
+class Engine:
+    """Runs :class:`Job` lists with the cache (use as a context manager; the cluster closes on exit)."""
+
+    def __init__(self, config: EngineConfig = EngineConfig()):
+        self.config = config
+        self.cache = ResultCache(Path(config.cache_dir) if config.cache_dir else default_cache_dir())
+        self.stats = RunStats()
+        self._client: Any = None
+        self._cluster: Any = None
+
+    def __enter__(self) -> Engine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def where(self) -> str:
+        """Where the work runs, in words."""
+        if self.config.scheduler:
+            return f"the Dask cluster at {self.config.scheduler}"
+        n = self.config.workers or os.cpu_count() or 1
+        return f"an embedded Dask LocalCluster of {n} {'process' if self.config.processes else 'thread'}(es)"
+
+    def run(self, kind: str, jobs: Sequence[Job], desc: str | None = None) -> list[Any]:
+        """The results of ``jobs`` in order: from the cache, else computed on the cluster (and cached)."""
+        results: dict[str, Any] = {}
+        todo: dict[str, Job] = {}
+        for job in jobs:
+            if job.key in results or job.key in todo:
+                continue
+            hit = self.cache.get(kind, job.key)
+            if hit is _MISSING:
+                todo[job.key] = job
+            else:
+                results[job.key] = hit
+        cached = len(results)
+        if todo:
+            self._compute(kind, todo, results, desc or kind, total=cached + len(todo))
+        self.stats.add(kind, cached, len(todo))
+        return [results[job.key] for job in jobs]
+
+    def _compute(self, kind: str, todo: dict[str, Job], results: dict[str, Any], desc: str, total: int) -> None:
+        from distributed import as_completed
+
+        client = self.client()
+        futures = {client.submit(job.fn, *job.args, key=f"{kind}-{key}", pure=False, retries=self.config.retries):
+                   key for key, job in todo.items()}
+        bar = tqdm(total=total, initial=total - len(todo), desc=desc, unit="task", file=sys.stderr,
+                   disable=None if self.config.progress is None else not self.config.progress, dynamic_ncols=True)
+        pending = set(futures)
+        try:
+            for future, value in as_completed(futures, with_results=True):
+                key = futures[future]
+                pending.discard(future)
+                self.cache.put(kind, key, value)
+                results[key] = value
+                bar.set_postfix_str(todo[key].label, refresh=False)
+                bar.update()
+        except KeyboardInterrupt:
+            client.cancel(list(pending))
+            raise Interrupted(kind, len(results), total, self.cache.root) from None
+        except BaseException:
+            client.cancel(list(pending))
+            raise
+        finally:
+            bar.close()
+
+    def client(self) -> Any:
+        """The Dask client (started on first use)."""
+        if self._client is None:
+            self._client = self._connect()
+        return self._client
+
+    def _connect(self) -> Any:
+        from distributed import Client, LocalCluster
+
+        sched = self.config.scheduler
+        if not sched:
+            n = self.config.workers or os.cpu_count() or 1
+            self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=self.config.processes,
+                                         host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+            return Client(self._cluster)
+        try:
+            if Path(sched).is_file():
+                client = Client(scheduler_file=sched, timeout="10s")
+            else:
+                client = Client(sched if "://" in sched else f"tcp://{sched}", timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise UserError(f"--scheduler {sched}: cannot reach a Dask scheduler there ({exc}); give "
+                            "tcp://HOST:PORT of a running `dask scheduler`, or its --scheduler-file") from None
+        self._check_builds(client, sched)
+        return client
+
+    def _check_builds(self, client: Any, sched: str) -> None:
+        """Every worker must run this build (its results are cached under this build's id)."""
+        try:
+            client.wait_for_workers(1, timeout=30)
+            builds = client.run(_worker_build)
+        except Exception as exc:  # no worker, or workers without navstudy
+            client.close()
+            raise UserError(f"--scheduler {sched}: no usable worker ({type(exc).__name__}: {exc}); start "
+                            "`dask worker` with navstudy installed in its Python") from None
+        mine = build_id()
+        other = {w: b for w, b in builds.items() if b != mine}
+        if other:
+            client.close()
+            listed = ", ".join(f"{w} runs {b}" for w, b in sorted(other.items()))
+            raise UserError(f"--scheduler {sched}: workers run another navstudy build ({listed}; this is {mine}); "
+                            "install the same version on every worker")
+
+    def n_workers(self) -> int:
+        """Workers connected now (0 before the cluster starts)."""
+        if self._client is None:
+            return 0
+        return len(self._client.scheduler_info().get("workers", {}))
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+
+def chunks(n: int, size: int) -> list[tuple[int, int]]:
+    """``[(start, stop), …]`` covering range(n) in pieces of at most ``size``."""
+    size = max(1, int(size))
+    return [(a, min(n, a + size)) for a in range(0, n, size)] if n > 0 else []
