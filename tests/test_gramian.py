@@ -49,34 +49,48 @@ def test_closed_form_transition_matches_integrated_linearised_dynamics():
     np.testing.assert_allclose(closed, np.linalg.inv(forward), atol=1e-8)
 
 
-def test_noise_free_ekf_information_equals_the_gramian():
-    """Section III-A: without process noise (4) solves the Riccati equation. The EKF runs along a fixed
-    path with a small step from a prior; its final P⁻¹ matches the Gramian of that path within 1 %."""
-    X = _random_closed_path(3)
-    dt, f_m = 0.002, 500.0  # a reading every step
-    steps = int(12.0 / dt)
-    rng = np.random.default_rng(0)
+def _noise_free_ekf(X, dt, steps, P0):
+    """The EKF along the loop with no process noise and noise-free readings, starting on the truth (so it
+    stays on it and linearises where the robot is). Returns the positions at which it read, its start and
+    its final information P⁻¹."""
     q = np.array([*evaluate(X, T, 0.0), np.arctan2(*evaluate(X, T, 0.0, 1)[::-1])])
-    P0 = np.diag([0.4, 0.3, 0.2])
-    state = EKFState(q.copy(), P0)
-    quiet = SensorModel(SENSOR.markers, SENSOR.r_diag, SENSOR.d1, SENSOR.d2)
+    start, state, rng = q[:2].copy(), EKFState(q.copy(), P0), np.random.default_rng(0)
+    positions = []
     for k in range(steps):
         d1, d2 = evaluate(X, T, k * dt, 1), evaluate(X, T, k * dt, 2)
         u = np.array([np.hypot(*d1), (d2[1] * d1[0] - d1[1] * d2[0]) / (d1 @ d1)])
         q = unicycle_step(q, u, dt)
         state = predict(state, u, dt, np.zeros((2, 2)))
-        # noise-free readings: the estimate stays on the path, so both linearise along the same path
-        z, w = sense(q[:2], quiet.markers, np.zeros(4), quiet.d1, quiet.d2, rng)
-        state = update(state, z, w, quiet.markers, quiet.r_diag)
-    info_ekf = np.linalg.inv(state.P)
-    # the Gramian of the planned path, from its own (coarser) quadrature of the integral in (4)
-    M = 3000
-    tau = (np.arange(M) + 1) * (steps * dt / M)
-    G = constructibility_gramian(evaluate(X, T, tau), evaluate(X, T, 0.0), evaluate(X, T, steps * dt),
-                                 np.linalg.inv(P0), quiet.markers, quiet.r_diag, quiet.d1, quiet.d2,
-                                 (steps * dt / M) * f_m)
-    rel = np.linalg.norm(info_ekf - G) / np.linalg.norm(G)
-    assert rel < 0.01, rel
+        z, w = sense(q[:2], SENSOR.markers, np.zeros(4), SENSOR.d1, SENSOR.d2, rng)  # no noise drawn in
+        positions.append(state.q[:2].copy())
+        state = update(state, z, w, SENSOR.markers, SENSOR.r_diag)
+    return np.array(positions), start, state.info
+
+
+def _whitened_mismatch(info: np.ndarray, G: np.ndarray) -> float:
+    """‖L⁻¹ (G − P⁻¹) L⁻ᵀ‖₂ with P⁻¹ = L Lᵀ: the largest relative error over all directions (the Frobenius
+    norm would be dominated by the largest eigenvalue and miss an error in the weakest direction)."""
+    L_inv = np.linalg.inv(np.linalg.cholesky(info))
+    return float(np.linalg.norm(L_inv @ (G - info) @ L_inv.T, 2))
+
+
+@pytest.mark.parametrize("prior", ["kept", "dropped"])
+def test_noise_free_ekf_information_is_exactly_the_discrete_gramian(prior):
+    """Section III-A: without process noise (4) solves the Riccati equation. Discretely and exactly: the
+    information of a noise-free EKF after K readings is Φ(t₀, t_f)ᵀ P₀⁻¹ Φ(t₀, t_f) + Σ_k Φ_kᵀ Cᵀ R_W⁻¹ C Φ_k
+    over the positions it read at, one sample per reading (c = 1). It holds to rounding — and with the
+    prior term left out it must not: the test can fail."""
+    X = _random_closed_path(3)
+    P0 = np.diag([0.4, 0.3, 0.2])
+    positions, start, info = _noise_free_ekf(X, 0.05, 120, P0)
+    P0_inv = np.linalg.inv(P0) if prior == "kept" else np.zeros((3, 3))
+    G = constructibility_gramian(positions, start, positions[-1], P0_inv, SENSOR.markers, SENSOR.r_diag,
+                                 SENSOR.d1, SENSOR.d2, 1.0)
+    mismatch = _whitened_mismatch(info, G)
+    if prior == "kept":
+        assert mismatch <= 1e-9, mismatch
+    else:
+        assert mismatch > 1e-2, mismatch  # far outside the 1e-9 the identity holds to
 
 
 def _reference_schatten(lams, mu):
