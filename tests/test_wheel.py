@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -22,10 +23,13 @@ def installed(tmp_path_factory) -> dict:
     dependencies come from the running environment, so no network is needed); PYTHONPATH puts that folder
     ahead of the checkout's editable install."""
     base = tmp_path_factory.mktemp("wheel")
-    dist, target, work = base / "dist", base / "site", base / "elsewhere"
+    dist, target, work, source = base / "dist", base / "site", base / "elsewhere", base / "source"
     work.mkdir()
+    # a clean copy of the sources: a stale build/ of the checkout must not slip into the wheel
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
+        "build", "dist", ".venv", "venv", ".git", "__pycache__", "*.egg-info", ".pytest_cache", ".ruff_cache"))
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                            "-w", str(dist), str(ROOT)], capture_output=True, text=True)
+                            "-w", str(dist), str(source)], capture_output=True, text=True)
     assert build.returncode == 0, build.stderr[-3000:]
     wheel = next(dist.glob("navstudy-*.whl"))
     install = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target),
