@@ -62,6 +62,8 @@ def run_paced_trial(link: TrialLink, protocol: Protocol, condition: str, seed: i
             lag = wall0 + k * dt - time.perf_counter()
             if lag > 0:
                 time.sleep(lag)
+            elif -lag > dt:  # more than a step late (the first step compiles the controller): keep time from here
+                wall0 = time.perf_counter() - k * dt
             obs = Observation.build(state.t, dt, state.ekf.q.copy(), usr, ctrl.path_samples(state.ctrl),
                                     scen.display(), arrow, force)
             real = scen.visited_real.copy() if isinstance(scen, MonitoringState) else None

@@ -108,9 +108,9 @@ async def _send_loop(ws: WebSocket, core: StationCore, latest: Latest, extra, hi
         await ws.send_text("{" + ",".join(parts) + "}")
         next_t += period
         delay = next_t - loop.time()
-        if delay < 0:  # fell behind (a slow client): skip, never catch up with a burst
+        if delay < -period:  # fell behind by more than a tick (a slow client): skip, never catch up in a burst
             next_t, delay = loop.time(), 0.0
-        await asyncio.sleep(delay)
+        await asyncio.sleep(max(delay, 0.0))
     await ws.close(code=1001)
 
 

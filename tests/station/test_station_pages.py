@@ -137,16 +137,18 @@ def test_a_stubbed_gamepad_drives_the_web_device(station, pages):
 
 
 def test_mouse_drag_drives_the_web_device(station, pages):
-    protocol = short_protocol()
+    protocol = short_protocol(seconds=60)
     device = station.device()
     page = pages(station.urls.participant)
-    page.mouse.move(400, 400)
-    page.mouse.down()
-    page.mouse.move(400 + 60, 400, steps=3)  # half of the 120 px reach to the right
-    wait_until(lambda: _u_h(device, protocol)[0] > 0.2 and _u_h(device, protocol)[1] == 0.0, what="drag right")
-    assert _u_h(device, protocol)[0] < 0.5
-    page.mouse.up()
-    wait_until(lambda: _u_h(device, protocol).tolist() == [0.0, 0.0], what="released")
+    with running_trial(station, protocol, "N", device=station.device()):  # the scene is on the screen
+        wait_until(lambda: "estimated_robot" in drawn(page))
+        page.mouse.move(400, 400)
+        page.mouse.down()
+        page.mouse.move(400 + 60, 400, steps=3)  # half of the 120 px reach to the right
+        wait_until(lambda: _u_h(device, protocol)[0] > 0.2 and _u_h(device, protocol)[1] == 0.0, what="drag right")
+        assert _u_h(device, protocol)[0] < 0.5
+        page.mouse.up()
+        wait_until(lambda: _u_h(device, protocol).tolist() == [0.0, 0.0], what="released")
 
 
 def test_experimenter_sees_the_real_robot_and_pause_pauses_the_trial(station, pages):

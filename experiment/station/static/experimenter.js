@@ -37,6 +37,12 @@ function drawPlot(limit) {
   g.fillStyle = "#fff"; g.fillRect(0, 0, w, h);
   const it = col("t"), il = col("lambda_min");
   const pts = rows.filter((row) => row[il] !== null);
+  plot.dataset.points = String(pts.length);
+  if (!pts.length) {
+    g.fillStyle = "#888"; g.font = (12 * dpr) + "px sans-serif"; g.textAlign = "center"; g.textBaseline = "middle";
+    g.fillText("no trial data yet", w / 2, h / 2);
+    return;
+  }
   const ymax = Math.max(1e-6, ...pts.map((row) => row[il])) * 1.1, tmax = Math.max(limit || 1, 1);
   const X = (t) => L + (w - L - R) * t / tmax, Y = (v) => h - B - (h - B - T) * v / ymax;
   g.strokeStyle = "#ccc"; g.lineWidth = 1; g.strokeRect(L, T, w - L - R, h - B - T);
@@ -47,7 +53,15 @@ function drawPlot(limit) {
   g.strokeStyle = BLUE; g.lineWidth = 1.5 * dpr; g.beginPath();
   pts.forEach((row, i) => (i ? g.lineTo(X(row[it]), Y(row[il])) : g.moveTo(X(row[it]), Y(row[il]))));
   g.stroke();
-  plot.dataset.points = String(pts.length);
+}
+
+function seen(flow) {  // what the participant's page shows now
+  const s = flow.screen || {};
+  if (flow.phase === "trial") return flow.paused ? "the trial, paused" : "the trial";
+  if (flow.phase === "instructions") return "instructions: " + s.pages.map((p) => p.title).join(" / ");
+  if (flow.phase === "break") return "a break, " + clock(s.seconds_left || 0) + " left";
+  if (flow.phase === "questionnaire") return "the questionnaire";
+  return s.title || "";
 }
 
 function text(id, v) { const e = $(id); if (e.textContent !== v) e.textContent = v; }
@@ -60,6 +74,7 @@ function frame() {
   const flow = msg.state.flow, live = msg.state.live, you = msg.you || {};
   const running = flow.phase === "trial";
   text("phase", flow.phase + (flow.paused ? " (paused)" : ""));
+  text("screen", seen(flow));
   text("waiting", flow.waiting || "");
   $("start").disabled = !flow.waiting;
   $("pause").disabled = !running || flow.paused;
@@ -87,7 +102,8 @@ function frame() {
   }
   text("plan", live.plan);
   text("condition", live.condition);
-  text("time", live.t.toFixed(1) + " s of " + live.time_limit + " s (" + clock(live.time_left) + " left)");
+  text("time", live.t.toFixed(1) + " s of " + live.time_limit + " s " +
+    (running ? "(" + clock(live.time_left) + " left)" : "(the last trial, over)"));
   text("lambda", live.lambda_min === null ? "—" : live.lambda_min.toPrecision(4));
   const e = Math.hypot(live.true_robot[0] - live.robot[0], live.true_robot[1] - live.robot[1]);
   text("error", e.toFixed(3) + " m");
