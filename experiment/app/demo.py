@@ -24,7 +24,7 @@ from typing import Any
 from tqdm import tqdm
 
 from experiment.devices import DRIVERS, SimulatedDevice, unknown_device_message
-from experiment.log.recording import salvage
+from experiment.log.reader import salvage
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import Protocol, load_protocol, parse_protocol, protocols_dir
 from experiment.trial import TrialInfo, run_trial
