@@ -28,6 +28,7 @@ from experiment.replay.verify import (
     counterfactual,
     first_field_difference,
     load_trial,
+    status_line,
     verify,
 )
 from experiment.trial import TrialInfo, run_trial
@@ -161,6 +162,21 @@ def test_a_salvaged_file_verifies_as_far_as_it_goes(trials, tmp_path, capsys):
     assert any("salvaged" in n for n in res.notes)
     code, out, _ = run_cli(["replay", str(cut), "--verify"], capsys)
     assert code == 0 and "identical" in out and "salvaged prefix" in out
+
+
+def test_a_damaged_file_is_called_damaged_and_compared_only_before_the_damage(trials, tmp_path, capsys):
+    data = bytearray(trials["power_grid-CG-V"].read_bytes())
+    data[len(data) // 2] ^= 0x10  # one flipped bit inside a compressed chunk
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    log = load_trial(bad)
+    assert log.damaged and status_line(log).startswith("damaged")
+    res = verify(log)
+    assert res.identical and res.prefix_only, res.report()
+    gap = log.gap_from_ns
+    assert gap is not None and any("damaged" in n and "before" in n for n in res.notes)
+    code, out, _ = run_cli(["replay", str(bad), "--verify"], capsys)
+    assert code == 0 and "CRC" in out and "compared only the messages before" in out
 
 
 def test_a_log_of_another_build_names_it_and_does_not_call_a_difference_damage(trials, tmp_path, capsys):

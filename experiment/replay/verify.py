@@ -47,8 +47,8 @@ from experiment.control.conditions import CONDITIONS, get_condition
 from experiment.devices import InputExhaustedError, ReplayDevice
 from experiment.errors import UserError
 from experiment.log import format as lf
-from experiment.log.metrics import COUNT_METRICS, METRIC_TOPICS, compute_metrics, log_data
 from experiment.log.format import partial_path
+from experiment.log.metrics import COUNT_METRICS, METRIC_TOPICS, compute_metrics, log_data
 from experiment.log.reader import CorruptLogError, TrialLog, read_trial
 from experiment.operators.model import Command, Observation
 from experiment.protocol import Protocol, ProtocolError, parse_protocol
@@ -139,7 +139,11 @@ def file_sha256(path: Path | str) -> str:
 
 
 def status_line(log: TrialLog) -> str:
-    """'complete', or what is incomplete about the log."""
+    """'complete', or what is incomplete or damaged about the log."""
+    if log.damaged:
+        kept = "nothing" if log.gap_from_ns is None else f"t = {log.gap_from_ns / 1e9:.2f} s"
+        return (f"damaged ({len(log.damage)} part(s) failed their integrity check and were dropped; "
+                f"whole up to {kept})")
     if log.salvaged:
         last = "nothing" if log.last_log_time_ns is None else f"t = {log.last_log_time_ns / 1e9:.2f} s"
         return f"salvaged (the file was cut off; readable up to {last})"
@@ -484,7 +488,12 @@ def _comparable(log: TrialLog, resim_msgs: dict, exhausted: bool, steps: int) ->
         logged_msgs[lf.TOPIC_EVENTS], reason = _strip_abort(logged_msgs.get(lf.TOPIC_EVENTS, []))
         if reason:
             notes.append(f"the log ends with {reason!r} (not compared)")
-    if log.salvaged:
+    if log.damaged:
+        gap = log.gap_from_ns if log.gap_from_ns is not None else -1
+        logged_msgs = {topic: [m for m in msgs if m[0] < gap] for topic, msgs in logged_msgs.items()}
+        notes.append(f"the log is damaged ({'; '.join(log.damage)}): compared only the messages before "
+                     f"t = {max(gap, 0) / 1e9:.3f} s, where the first dropped part begins")
+    elif log.salvaged:
         last = "nothing" if log.last_log_time_ns is None else f"t = {log.last_log_time_ns / 1e9:.3f} s"
         notes.append(f"the log is salvaged (cut off): compared the salvaged prefix only, {steps} control steps "
                      f"up to {last}; the re-simulation was fed the {steps} logged commands")
