@@ -64,6 +64,7 @@ def test_participant_page_draws_the_estimated_robot_never_the_real_one(station, 
         got = drawn(page)
         assert {"markers", "path", "switches", "controlled_point", "arrow"} <= got
         assert "real_robot" not in got and "traces" not in got
+        assert not page.is_visible("#finish")  # #1 ends with the fourth switch, not by the participant
         wait_until(lambda: len(frames) > 20)
     for f in frames:
         text = f if isinstance(f, str) else f.decode()
@@ -194,3 +195,14 @@ def test_closing_the_participant_page_pauses_and_reopening_resumes(station, page
         wait_until(lambda: live(station)["t"] > t0 + 0.2)
         wait_until(lambda: "estimated_robot" in drawn(again))
         assert exp.text_content("#participant").startswith("connected")
+
+
+def test_the_participant_ends_a_monitoring_trial_with_the_finish_button(station, pages):
+    protocol = short_protocol("infrastructure_monitoring", seconds=60)
+    page = pages(station.urls.participant)
+    with running_trial(station, protocol, "CG-N", device=station.device()) as bg:
+        page.wait_for_selector("#finish", state="visible")
+        page.once("dialog", lambda d: d.accept())
+        page.click("#finish")
+        result = bg.result(10)
+    assert result.ended_by == "operator" and result.duration < 30
