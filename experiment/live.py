@@ -25,6 +25,9 @@ import numpy as np
 from experiment.devices.base import TrialAborted
 
 Prompt = Callable[[str], str]
+HEARTBEAT_S = 0.01
+"""While it waits for the wall clock the loop tells the device's watchdog it is alive this often, so a
+stall is the loop not running (a slow step, the process not scheduled), not the wait between steps."""
 
 
 def _ms(samples: list[float]) -> tuple[float, float, float]:
@@ -115,7 +118,7 @@ class LiveLoop:
             self._first = now
         lag = self._wall0 + k * self.dt - now
         if lag > 0:
-            time.sleep(lag)
+            self._sleep(lag)
             now = self.clock()
         elif -lag > self.dt:  # more than a period behind: count it, and keep time from here
             self.overruns += 1
@@ -127,9 +130,25 @@ class LiveLoop:
             self._pause(t)
             self.before_step(k, t)
 
+    def _sleep(self, seconds: float) -> None:
+        """Sleep, telling the device's watchdog every 10 ms that the loop is alive (only waiting)."""
+        end = self.clock() + seconds
+        while True:
+            left = end - self.clock()
+            if left <= 0:
+                return
+            time.sleep(min(left, HEARTBEAT_S))
+            self._beat()
+
+    def _beat(self) -> None:
+        beat = getattr(self.device, "heartbeat", None)
+        if callable(beat):
+            beat()
+
     def after_step(self) -> None:
         """The step's force is with the device: its latency is measured."""
         self.latency.append(self.clock() - self._step_start)
+        self._beat()
 
     def report_due(self, k: int) -> bool:
         return k % self.every == 0

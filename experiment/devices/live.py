@@ -103,6 +103,10 @@ class LiveDevice:
 
     # -- the live loop's side ----------------------------------------------------------------------
 
+    def heartbeat(self) -> None:
+        """The control loop is alive (it calls this while it waits for the wall clock)."""
+        self.thread.heartbeat()
+
     def pause(self) -> None:
         """Ctrl-C: force zero at once, the stall watchdog sleeps."""
         self.thread.pause()

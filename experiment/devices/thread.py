@@ -5,8 +5,8 @@ control loop, and renders the newest force the control loop asked for — clampe
 ramped in after :meth:`DeviceThread.arm` and out after :meth:`DeviceThread.begin_ramp_out`. The watchdog
 is part of the same tick, so it runs as long as the thread does:
 
-* a **stall** — the control loop has not asked for a command (:meth:`DeviceThread.heartbeat`) for
-  ``stall_timeout_s`` — or
+* a **stall** — the control loop has not been heard from (:meth:`DeviceThread.heartbeat`: at each
+  step, and every 10 ms while it waits for the wall clock) for ``stall_timeout_s`` — or
 * a **device fault** — the driver raised, returned a reading that is not a number or is outside its
   workspace, or has returned nothing new for ``silence_timeout_s``
 
@@ -178,7 +178,7 @@ class DeviceThread:
         self._read(now)
         beat = self._beat
         if beat is not None and not self._paused and self._ramp_out_at is None and now - beat > self.stall_timeout_s:
-            self._trip("stall", f"the control loop gave device {self.driver.name!r} no command for "
+            self._trip("stall", f"the control loop stalled: device {self.driver.name!r} heard nothing from it for "
                                 f"{(now - beat) * 1e3:.0f} ms (limit {self.stall_timeout_s * 1e3:.0f} ms)")
         level = self._level(now)
         if level > 0.0:

@@ -81,7 +81,8 @@ def test_the_device_never_renders_more_than_its_safe_limit(fake_sdk, tmp_path):
 
 def test_a_stall_zeroes_the_force_and_ends_the_trial_marked_stall_with_its_file_kept(fake_sdk, tmp_path):
     dev = spoiled(omega6(fake_sdk, DeviceConfig(ramp_in_s=0.0)), 20, lambda: time.sleep(0.3))
-    with pytest.raises(DeviceFaultError, match=r"the control loop gave device 'omega6' no command for \d+ ms") as info:
+    says = r"the control loop stalled: device 'omega6' heard nothing from it for \d+ ms"
+    with pytest.raises(DeviceFaultError, match=says) as info:
         run_trial(short("power_grid", 3.0), "CG-H", 1, dev, out=tmp_path / "t.mcap")
     assert info.value.kind == "stall"
     assert_force_off(fake_sdk)
@@ -89,7 +90,7 @@ def test_a_stall_zeroes_the_force_and_ends_the_trial_marked_stall_with_its_file_
     assert not (tmp_path / "t.mcap").exists()
     log = read_trial(tmp_path / "t.mcap.partial")
     (_, outcome), = log.messages[lf.TOPIC_OUTCOME]
-    assert outcome["ended_by"] == "stall" and not outcome["completed"] and "no command for" in outcome["reason"]
+    assert outcome["ended_by"] == "stall" and not outcome["completed"] and "loop stalled" in outcome["reason"]
     assert len(log.messages[lf.TOPIC_OPERATOR_COMMAND]) == 19
 
 
@@ -114,8 +115,8 @@ def test_ctrl_c_pauses_with_the_force_off_then_aborts_or_resumes(fake_sdk, tmp_p
         seen.append(fake_sdk.last_force()[0])  # what the hand feels while the question is up
         return answer
 
-    threading.Timer(0.6, os.kill, (os.getpid(), signal.SIGINT)).start()
-    dev = omega6(fake_sdk, DeviceConfig(ramp_in_s=0.0))
+    # Ctrl-C at the 10th step, while the trial runs (the loop's handler is in place)
+    dev = spoiled(omega6(fake_sdk, DeviceConfig(ramp_in_s=0.0)), 10, lambda: os.kill(os.getpid(), signal.SIGINT))
     proto = short("power_grid", 1.5)
     if answer == "a":
         with pytest.raises(TrialAborted, match="the experimenter aborted the trial at t = "):

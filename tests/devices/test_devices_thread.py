@@ -26,7 +26,7 @@ def norm(f):
     return math.sqrt(sum(x * x for x in f))
 
 
-def wait_for(cond, timeout=2.0):
+def wait_for(cond, timeout=5.0):
     end = time.monotonic() + timeout
     while time.monotonic() < end and not cond():
         time.sleep(0.005)
@@ -68,9 +68,10 @@ def test_a_stalled_control_loop_zeroes_the_force_and_ends_the_trial_with_a_stall
         assert wait_for(lambda: dev.thread.fault is not None)
         assert wait_for(lambda: h.forces[-1] == (0.0, 0.0, 0.0))
         fault = dev.thread.fault
-        assert fault.kind == "stall" and "no command for" in str(fault) and "limit 80 ms" in str(fault)
+        assert fault.kind == "stall" and "the control loop stalled" in str(fault) and "limit 80 ms" in str(fault)
         assert dev.thread.zeroed_at is not None and dev.thread.fault_beat is not None
-        with pytest.raises(DeviceFaultError, match=r"'pyhandle' no command .* at trial time t = 1.000 s") as info:
+        says = r"stalled: device 'pyhandle' heard nothing .* at trial time t = 1.000 s"
+        with pytest.raises(DeviceFaultError, match=says) as info:
             dev.read(obs(1.0))
         assert info.value.kind == "stall"
         dev.render_force(np.array([3.0, 0.0]))  # the fault is latched: nothing is rendered any more
