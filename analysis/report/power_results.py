@@ -45,6 +45,9 @@ def metric_effects(spec: MetricSpec, scenario: str, data: pd.DataFrame, sizes: S
             "transform": spec.transform}
     levels = condition_order(data[WITHIN]) if len(data) else []
     try:
+        if data.empty:  # as the report says it
+            raise AnalysisError(f"no {'questionnaire ratings' if spec.source == 'questionnaire' else 'trials'} "
+                                "for this scenario")
         design = pw.analysed_design(data, dv=spec.name, within=WITHIN, subject=SUBJECT, transform=spec.transform,
                                     levels=levels or None)
         res = pw.analytic_power(design, sizes, alpha=alpha, target=target)

@@ -107,7 +107,8 @@ class EngineConfig:
     """Where the work runs. ``scheduler``: None (embedded LocalCluster), ``tcp://HOST:PORT`` or a scheduler
     file. ``workers``: LocalCluster size (default: the machine's cores). ``processes=False`` runs the
     LocalCluster's workers as threads of this process (tests). ``retries``: extra tries of a task that
-    raised. ``progress``: a bar on stderr (None: only when stderr is a terminal)."""
+    raised. ``progress``: a bar on stderr (None: only when stderr is a terminal). ``cache_dir``: the result
+    cache (default :func:`default_cache_dir`)."""
 
     scheduler: str | None = None
     workers: int | None = None
@@ -115,6 +116,7 @@ class EngineConfig:
     retries: int = 2
     progress: bool | None = None
     cache_dir: Path | None = None
+    connect_timeout: float = 10.0  # s, to reach an existing scheduler
 
 
 @dataclass
@@ -206,7 +208,8 @@ class Engine:
                 bar.update()
         except KeyboardInterrupt:
             client.cancel(list(pending))
-            raise Interrupted(kind, len(results), total, self.cache.root) from None
+            kept = sum(self.cache.path(kind, key).is_file() for key in todo)  # whatever the moment of Ctrl-C
+            raise Interrupted(kind, total - len(todo) + kept, total, self.cache.root) from None
         except BaseException:
             client.cancel(list(pending))
             raise
@@ -225,14 +228,15 @@ class Engine:
         sched = self.config.scheduler
         if not sched:
             n = self.config.workers or os.cpu_count() or 1
+            where = {"host": "127.0.0.1"} if self.config.processes else {}  # threads: in-process comms, no port
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=self.config.processes,
-                                         host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+                                         dashboard_address=None, silence_logs=logging.ERROR, **where)
             return Client(self._cluster)
         try:
             if Path(sched).is_file():
-                client = Client(scheduler_file=sched, timeout="10s")
+                client = Client(scheduler_file=sched, timeout=self.config.connect_timeout)
             else:
-                client = Client(sched if "://" in sched else f"tcp://{sched}", timeout="10s")
+                client = Client(sched if "://" in sched else f"tcp://{sched}", timeout=self.config.connect_timeout)
         except (OSError, TimeoutError, ValueError) as exc:
             raise UserError(f"--scheduler {sched}: cannot reach a Dask scheduler there ({exc}); give "
                             "tcp://HOST:PORT of a running `dask scheduler`, or its --scheduler-file") from None

@@ -1,0 +1,107 @@
+"""The pool's metrics-only trials, studies formed from it with a Williams plan, and the report's tests on
+them."""
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from powerkit import short_study, thread_engine
+
+from analysis.report.measures import metric_specs
+from analysis.report.results import analyse_metric, metric_data
+from experiment.app.pool import PoolSpec, build_pool, metrics_trial, pool_tasks
+from experiment.app.studies import draw_study, form_study, questionnaires_of, simulate_studies, study_tests
+from experiment.devices import SimulatedDevice
+from experiment.log.metrics import compute_metrics
+from experiment.log.reader import read_log
+from experiment.protocol import parse_protocol
+from experiment.trial import run_trial
+from participants.counterbalance import make_plans
+from participants.study import load_study
+
+
+@pytest.fixture(scope="module")
+def pool(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("pool")
+    study = load_study(short_study(tmp / "protocols", (3.0, 3.0)))
+    spec = PoolSpec(tuple((s.name, Path(s.protocol).read_text()) for s in study.scenarios), study.conditions,
+                    study.seed, 5)
+    with thread_engine(tmp / "cache") as engine:
+        return build_pool(engine, spec), tmp / "cache"
+
+
+def test_a_metrics_only_trial_has_the_metrics_the_report_recomputes_from_the_file(tmp_path: Path, pool):
+    spec = pool[0].spec
+    who, scenario, condition, task = pool_tasks(spec)[5]
+    outcome = metrics_trial(task)
+    protocol = parse_protocol(task.protocol_text)
+    kind = "power_grid" if protocol.scenario == "power_grid" else "monitoring"
+    device = SimulatedDevice(task.operator, kind, task.operator_seed)
+    path = run_trial(protocol, condition, task.seed, device, out=tmp_path / "t.mcap", fsync=False).path
+    recomputed = compute_metrics(read_log(path)).values
+    for name in ("completion_time_normalized", "lambda_min_info_mean", "tiles_real", "tile_difference",
+                 "switches_activated"):
+        if name in outcome:
+            assert recomputed[name] == pytest.approx(outcome[name], rel=1e-6, abs=1e-9), name
+    row = pool[0].trials.query("participant == @who and scenario == @scenario and condition == @condition")
+    assert row["lambda_min_info_mean"].item() == outcome["lambda_min_info_mean"]  # the pool holds that outcome
+
+
+def test_a_study_takes_distinct_participants_in_a_fresh_williams_plan(pool):
+    p = pool[0]
+    people = list(dict.fromkeys(p.trials["participant"]))
+    members, plan_seed = draw_study(len(people), 4, 11, 0)
+    assert len(set(members)) == 4 and draw_study(len(people), 4, 11, 0) == (members, plan_seed)
+    assert draw_study(len(people), 4, 11, 1) != (members, plan_seed)
+    scenarios, conditions = [s for s, _ in p.spec.scenarios], list(p.spec.conditions)
+    trials, ratings = form_study(p.trials, p.ratings, people, members, scenarios, conditions, plan_seed)
+    assert sorted(set(trials["participant"])) == ["P01", "P02", "P03", "P04"] and len(trials) == 32
+    plans = make_plans(4, scenarios, conditions, "williams", plan_seed)
+    for plan in plans:
+        mine = trials[trials["participant"] == f"P{plan.plan_index:02d}"].sort_values("position")
+        assert list(zip(mine["scenario"], mine["condition"], strict=True)) == [(s, c) for s, _, c in plan.trials()]
+    # P01 is the first drawn pool participant, with that participant's own trials and ratings
+    first = p.trials[p.trials["participant"] == people[members[0]]].set_index(["scenario", "condition"])
+    again = trials[trials["participant"] == "P01"].set_index(["scenario", "condition"])
+    assert again.loc[first.index, "lambda_min_info_mean"].tolist() == first["lambda_min_info_mean"].tolist()
+    assert len(ratings) == 4 * 8
+
+
+def test_study_tests_are_the_reports_tests(pool):
+    p = pool[0]
+    people = list(dict.fromkeys(p.trials["participant"]))
+    scenarios = [s for s, _ in p.spec.scenarios]
+    members, plan_seed = draw_study(len(people), 5, 3, 0)
+    trials, ratings = form_study(p.trials, p.ratings, people, members, scenarios, list(p.spec.conditions), plan_seed)
+    rows = pd.DataFrame(study_tests(trials, ratings, scenarios),
+                        columns=["scenario", "metric", "test", "a", "b", "p", "effect"])
+    q = questionnaires_of(ratings)
+    for s in scenarios:
+        for spec in metric_specs(s, trials):
+            mine = rows[(rows.scenario == s) & (rows.metric == spec.name)]
+            assert list(mine["test"]) == ["anova", "friedman"] + ["ttest"] * 6 + ["wilcoxon"] * 6
+            rep = analyse_metric(spec, metric_data(spec, s, trials, q))
+            p_anova = mine.loc[mine.test == "anova", "p"].item()
+            if "error" in rep:
+                assert math.isnan(p_anova) and mine["p"].isna().all()
+            else:
+                assert p_anova == rep["anova"]["reported"]["p"]
+                expected = [math.nan if r["p_bonf"] is None else r["p_bonf"] for r in rep["posthoc"]]
+                assert mine.loc[mine.test == "ttest", "p"].tolist() == pytest.approx(expected, nan_ok=True, rel=0)
+
+
+def test_simulated_studies_are_cached_in_batches(pool):
+    p, cache = pool
+    with thread_engine(cache) as engine:
+        table = simulate_studies(engine, p, [3, 5], 2, seed=1, batch=1)
+        assert engine.stats.computed["studies"] == 4  # sizes 3 and 5 × studies 0 and 1
+    assert sorted(set(table["n"])) == [3, 5] and set(table["study"]) == {0, 1}
+    with thread_engine(cache) as engine:
+        more = simulate_studies(engine, p, [3, 5], 3, seed=1, batch=1)
+        assert (engine.stats.cached["studies"], engine.stats.computed["studies"]) == (4, 2)  # 0 and 1 kept
+    kept = more[more.study < 2].reset_index(drop=True)
+    assert kept.equals(table.reset_index(drop=True))
+    bigger = replace(p.spec, size=6)
+    assert bigger.key == p.spec.key  # the population, not its size, names the pool
