@@ -15,6 +15,8 @@ and re-bases the schedule (the pause is not counted as jitter); abort raises
 
 from __future__ import annotations
 
+import contextlib
+import os
 import signal
 import threading
 import time
@@ -28,6 +30,28 @@ Prompt = Callable[[str], str]
 HEARTBEAT_S = 0.01
 """While it waits for the wall clock the loop tells the device's watchdog it is alive this often, so a
 stall is the loop not running (a slow step, the process not scheduled), not the wait between steps."""
+
+
+LOOP_PRIORITY = 5
+"""SCHED_FIFO priority of the paced loop's thread during a live trial (below the device thread's), where
+the system allows it (Linux, root or CAP_SYS_NICE / an rtprio limit): its steps then start on time on a
+busy machine. It sleeps between steps (a step takes about 1 ms of the 50)."""
+
+
+def _raise_priority() -> tuple[int, int] | None:
+    """Real-time scheduling for the calling thread; returns the old (policy, priority), None if not allowed."""
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(LOOP_PRIORITY))
+    except (AttributeError, OSError):
+        return None
+    return old
+
+
+def _restore_priority(old: tuple[int, int] | None) -> None:
+    if old is not None:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, old[0], os.sched_param(old[1]))
 
 
 def _ms(samples: list[float]) -> tuple[float, float, float]:
@@ -58,18 +82,21 @@ class LiveLoop:
         self._step_start = 0.0
         self._interrupted = threading.Event()
         self._old_handler = None
+        self._old_policy: tuple[int, int] | None = None
 
     # -- Ctrl-C ------------------------------------------------------------------------------------
 
     def __enter__(self) -> LiveLoop:
         if threading.current_thread() is threading.main_thread():
             self._old_handler = signal.signal(signal.SIGINT, self._on_sigint)
+        self._old_policy = _raise_priority()
         return self
 
     def __exit__(self, *exc) -> None:
         if self._old_handler is not None:
             signal.signal(signal.SIGINT, self._old_handler)
             self._old_handler = None
+        _restore_priority(self._old_policy)
 
     def _on_sigint(self, signum, frame) -> None:
         pause = getattr(self.device, "pause", None)

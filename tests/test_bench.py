@@ -13,11 +13,12 @@ KEYS = {
     "gradient_rel_error", "operator_act_us_median", "operator_act_us_p99", "realtime_factor",
     "realtime_factor_recorded", "log_mb_per_minute", "samples", "control_points", "control_hz", "cores",
 }
+LIVE = {"device_period_us_median", "device_period_us_p99", "control_jitter_ms_p99", "watchdog_ms_max"}
 
 
 def test_bench_prints_and_writes_json(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    assert cli.main(["bench", "--steps", "100", "--json", str(out)]) == 0
+    assert cli.main(["bench", "--steps", "100", "--live-seconds", "2", "--json", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "control step, median" in printed and "simulated operator step, median" in printed
     result = json.loads(out.read_text())
@@ -28,6 +29,14 @@ def test_bench_prints_and_writes_json(tmp_path, capsys):
     assert result["gradient_rel_error"] < 1e-5  # the analytic gradient agrees with central differences
     assert result["control_hz"] == pytest.approx(1.0 / load_protocol("power_grid").plant.dt)
     assert result["samples"] >= result["control_points"]
+    from experiment.devices.fake_sdk import compiler
+
+    if compiler() is not None:  # the live numbers need the fake Omega.6 (a C compiler); measured, not judged
+        assert "device thread period, p99" in printed and "watchdog, stall to zero force" in printed
+        for key in LIVE:
+            assert math.isfinite(result[key]) and result[key] > 0, key
+        assert result["device_period_us_p99"] >= result["device_period_us_median"]
+        assert result["watchdog_stalls"] >= 20
 
 
 def test_bench_refuses_too_few_steps(capsys):

@@ -8,6 +8,7 @@ Measured at the protocol defaults (``protocols/power_grid.toml``) on one core:
 * ``operator_act_us_*`` — one step of the simulated operator (its device's ``read``) during that trial;
 * ``realtime_factor`` — simulated seconds per wall second of a closed-loop trial with a simulated
   operator, no recording; ``realtime_factor_recorded`` — the same writing its MCAP file.
+* the live device loop (device thread period, paced-loop jitter, watchdog): :mod:`experiment.app.bench_live`.
 Times are wall-clock (time.perf_counter_ns), after a warm-up (numba compilation is not counted).
 """
 
@@ -53,8 +54,10 @@ class _TimedDevice:
         return getattr(self.device, attr)
 
 
-def run_benchmark(steps: int = 3000, gradient_repeats: int = 300) -> dict:
-    """Run every measurement; returns the JSON-ready dict (microseconds unless named otherwise)."""
+def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: float = 10.0) -> dict:
+    """Run every measurement; returns the JSON-ready dict (microseconds unless named otherwise).
+    ``live_seconds``: length of the paced trial of :mod:`experiment.app.bench_live`."""
+    from experiment.app.bench_live import live_benchmark
     from experiment.devices import SimulatedDevice
     from experiment.operators.population import sample_operator_params
     from experiment.trial import run_trial
@@ -122,6 +125,7 @@ def run_benchmark(steps: int = 3000, gradient_repeats: int = 300) -> dict:
         "samples": int(protocol.controller.n_samples),
         "control_points": int(protocol.controller.n_control),
         "control_hz": float(1.0 / plant.dt),
+        **live_benchmark(live_seconds),
         "cores": os.cpu_count(),
         "machine": platform.machine(),
         "python": platform.python_version(),
@@ -129,6 +133,8 @@ def run_benchmark(steps: int = 3000, gradient_repeats: int = 300) -> dict:
 
 
 def format_benchmark(result: dict) -> str:
+    from experiment.app.bench_live import live_rows
+
     rows = [
         ("control step, median", f"{result['step_us_median']:.1f} µs", "target ≤ 200 µs (1 kHz loop, 5× margin)"),
         ("control step, p99", f"{result['step_us_p99']:.1f} µs", ""),
@@ -142,6 +148,7 @@ def format_benchmark(result: dict) -> str:
         ("real-time factor (with MCAP)", f"{result['realtime_factor_recorded']:.0f} ×", ""),
         ("log size", f"{result['log_mb_per_minute']:.2f} MB/min", "target ≤ 1.5"),
         ("samples × control points", f"{result['samples']} × {result['control_points']}", ""),
+        *live_rows(result),
         ("machine", f"{result['cores']} cores, {result['machine']}, Python {result['python']}", ""),
     ]
     w = max(len(r[0]) for r in rows)

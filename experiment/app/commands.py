@@ -142,8 +142,8 @@ def _at_least(minimum: int):
 def cmd_bench(args: argparse.Namespace) -> int:
     from experiment.app.bench import format_benchmark, run_benchmark
 
-    print("navstudy bench: measuring (about 20 s) …", file=sys.stderr)
-    result = run_benchmark(steps=args.steps)
+    print(f"navstudy bench: measuring (about {25 + args.live_seconds:.0f} s) …", file=sys.stderr)
+    result = run_benchmark(steps=args.steps, live_seconds=args.live_seconds)
     print(format_benchmark(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
@@ -260,6 +260,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="speed of the controller and of a simulated trial")
     p.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
     p.add_argument("--steps", type=_at_least(10), default=3000, help="control steps timed (default 3000, at least 10)")
+    p.add_argument("--live-seconds", type=_at_least(1), default=10, metavar="S",
+                   help="length of the paced trial with the fake Omega.6 (default 10 s)")
     p.set_defaults(func=cmd_bench)
 
     try:
