@@ -213,3 +213,46 @@ class LiveLoop:
                 out.update(device_period_us_median=float(np.median(p)), device_period_us_p99=float(
                     np.percentile(p, 99)), device_period_us_max=float(p.max()), device_ticks=int(p.size))
         return out
+
+
+def timing_summary(payloads: list[dict]) -> dict | None:
+    """A live trial's ``/live/timing`` messages in one (the worst window's p99s, the maxima, the totals);
+    None for a trial that has none (an unpaced one)."""
+    if not payloads:
+        return None
+    windows = [p for p in payloads if p.get("steps", 0) > 0] or payloads
+    ticks = [p for p in payloads if p.get("device_ticks", 0) > 0]
+    last = payloads[-1]
+    out = {
+        "wall_time_s": last.get("wall_time_s", 0.0),
+        "step_latency_ms_p99_worst": max(p.get("step_latency_ms_p99", 0.0) for p in windows),
+        "step_latency_ms_max": max(p.get("step_latency_ms_max", 0.0) for p in windows),
+        "jitter_ms_p99_worst": max(p.get("jitter_ms_p99", 0.0) for p in windows),
+        "jitter_ms_max": max(p.get("jitter_ms_max", 0.0) for p in windows),
+        "overruns_total": last.get("overruns_total", 0),
+        "paused_s_total": last.get("paused_s_total", 0.0),
+        "device_rate_hz": last.get("device_rate_hz", 0.0),
+    }
+    if ticks:
+        out["device_period_us_p99_worst"] = max(p["device_period_us_p99"] for p in ticks)
+        out["device_period_us_max"] = max(p["device_period_us_max"] for p in ticks)
+    counters = {k: v for k, v in last.items() if k.startswith("device_") and k not in out and "period" not in k
+                and k not in ("device_ticks",)}
+    return {**out, **counters}
+
+
+def format_timing(summary: dict) -> list[str]:
+    """The lines ``navstudy inspect`` shows for :func:`timing_summary`."""
+    s = summary
+    lines = [f"paced to the wall clock: {s['wall_time_s']:.1f} s of wall time, {s['overruns_total']} overrun(s), "
+             f"paused {s['paused_s_total']:.1f} s",
+             f"step latency p99 ≤ {s['step_latency_ms_p99_worst']:.2f} ms (max {s['step_latency_ms_max']:.2f} ms), "
+             f"jitter p99 ≤ {s['jitter_ms_p99_worst']:.2f} ms (max {s['jitter_ms_max']:.2f} ms)"]
+    if "device_period_us_p99_worst" in s:
+        lines.append(f"device thread {s['device_rate_hz']:.0f} Hz: period p99 ≤ {s['device_period_us_p99_worst']:.0f}"
+                     f" µs (max {s['device_period_us_max']:.0f} µs)")
+    extra = {k[len("device_"):]: v for k, v in s.items() if k.startswith("device_") and k != "device_rate_hz"
+             and "period" not in k}
+    if extra:
+        lines.append("device: " + ", ".join(f"{k} {v}" for k, v in extra.items()))
+    return lines

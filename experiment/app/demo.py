@@ -23,7 +23,9 @@ from typing import Any
 
 from tqdm import tqdm
 
-from experiment.devices import DRIVERS, SimulatedDevice, unknown_device_message
+from experiment.devices import SimulatedDevice, drivers, unknown_device_message
+from experiment.devices.live import open_live_device
+from experiment.devices.mapping import device_config
 from experiment.log.reader import salvage
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import Protocol, load_protocol, parse_protocol, protocols_dir
@@ -42,11 +44,20 @@ def person_seed(study_seed: int, pseudonym: str) -> int:
 
 def make_trial_runner(
     study: Any, device: str = "simulated", *, paced: bool = False, fsync: bool = True,
-    on_trial: Callable[[Any, dict], None] | None = None,
+    on_trial: Callable[[Any, dict], None] | None = None, device_options: dict[str, str] | None = None,
+    pause_prompt: Callable[[str], str] | None = None,
 ) -> Callable[[Any, Path], dict]:
-    """A ``run_trial(spec, out_path)`` for :func:`participants.session.run_session`."""
-    if device not in DRIVERS or device == "replay":
-        raise StudyRunError(unknown_device_message(device).replace(", replay", "") + " (replay is for logged files)")
+    """A ``run_trial(spec, out_path)`` for :func:`participants.session.run_session`: the simulated
+    participant, or a live handle device of :mod:`experiment.devices` (opened for each trial, with
+    ``device_options``; Ctrl-C in a trial asks ``pause_prompt``)."""
+    known = drivers()
+    if device not in known or device == "replay":
+        names = [n for n in known if n != "replay"]
+        raise StudyRunError(unknown_device_message(device, names) + " (replay is for logged files)")
+    if known[device].kind == "handle":
+        probe = known[device].probe(device_options or {})
+        if not probe.available:
+            raise StudyRunError(f"device {device!r} cannot open here: {probe.detail}")
     protocols: dict[str, Protocol] = {}
 
     def run(spec: Any, out_path: Path) -> dict:
@@ -54,11 +65,14 @@ def make_trial_runner(
         if key not in protocols:
             protocols[key] = load_protocol(spec.scenario_protocol or spec.scenario)
         protocol = protocols[key]
-        params = sample_operator_params(person_seed(study.seed, spec.pseudonym))
-        dev = SimulatedDevice(params, "power_grid" if protocol.scenario == "power_grid" else "monitoring",
-                              spec.seed ^ 0x5EED, label="simulated", paced=paced)
+        if device == "simulated":
+            params = sample_operator_params(person_seed(study.seed, spec.pseudonym))
+            dev = SimulatedDevice(params, "power_grid" if protocol.scenario == "power_grid" else "monitoring",
+                                  spec.seed ^ 0x5EED, label="simulated", paced=paced)
+        else:
+            dev = open_live_device(device, device_config(protocol), device_options)
         result = run_trial(protocol, spec.condition, spec.seed, dev, out=Path(out_path),
-                           info=TrialInfo(spec.pseudonym, spec.attempt), fsync=fsync)
+                           info=TrialInfo(spec.pseudonym, spec.attempt), fsync=fsync, pause_prompt=pause_prompt)
         if on_trial is not None:
             on_trial(spec, result.outcome)
         return result.outcome

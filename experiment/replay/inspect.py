@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from experiment.live import format_timing, timing_summary
 from experiment.log import format as lf
 from experiment.log.reader import TrialLog
 from experiment.replay.verify import METRIC_ROWS, format_metric, load_trial, status_line, trial_metrics
@@ -57,6 +58,7 @@ def inspect_trial(source: Path | str | TrialLog) -> dict:
         "channels": channels,
         "metrics": metrics,
         "metrics_from": where,
+        "live_timing": timing_summary(log.payloads(lf.TOPIC_LIVE_TIMING)),
         "notes": list(log.notes),
     }
     return _jsonable(out)
@@ -92,6 +94,10 @@ def format_inspection(info: dict) -> str:
     rows.extend((k, format_metric(k, v)) for k, v in m.items() if k not in known)
     lw = max((len(r[0]) for r in rows), default=0)
     lines.extend(f"    {label:<{lw}}  {v}" for label, v in rows)
+    if info.get("live_timing"):
+        lines.append("")
+        lines.append("  live timing (/live/timing)")
+        lines.extend(f"    {line}" for line in format_timing(info["live_timing"]))
     if info["notes"]:
         lines.append("")
         lines.append("  notes")
