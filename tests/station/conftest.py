@@ -59,8 +59,26 @@ class Background:
         return self.value
 
 
+@pytest.fixture(scope="session")
+def warm():
+    """One controller step of each scenario and condition, so that compiling the numba kernels (seconds,
+    holding the interpreter) happens before a page is watching, not in the middle of a test."""
+    import numpy as np
+
+    from experiment.control.conditions import CONDITIONS, get_condition
+    from experiment.control.controller import Controller
+    from experiment.world.plant import advance, initial_state
+
+    for scenario in ("power_grid", "infrastructure_monitoring"):
+        p = load_protocol(scenario)
+        ctrl = Controller(p.controller)
+        for c in CONDITIONS:
+            state = initial_state(ctrl, p.plant)
+            advance(ctrl, p.plant, state, np.zeros(2), get_condition(c), np.random.default_rng(0))
+
+
 @pytest.fixture
-def station():
+def station(warm):
     st = open_station("127.0.0.1", 0)
     yield st
     st.close()

@@ -65,7 +65,8 @@ def test_participant_page_draws_the_estimated_robot_never_the_real_one(station, 
         assert {"markers", "path", "switches", "controlled_point", "arrow"} <= got
         assert "real_robot" not in got and "traces" not in got
         assert not page.is_visible("#finish")  # #1 ends with the fourth switch, not by the participant
-        wait_until(lambda: len(frames) > 20)
+        # Playwright hands over its events while it is called: wait inside it
+        wait_until(lambda: page.wait_for_timeout(20) or len(frames) > 20, what="20 messages")
     for f in frames:
         text = f if isinstance(f, str) else f.decode()
         msg = json.loads(text)["state"]
