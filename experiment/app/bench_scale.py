@@ -1,0 +1,117 @@
+"""Measurements for ``navstudy bench`` (issue #15): each function runs its measurement and returns numbers.
+
+* :func:`metrics_only_realtime_factor` — simulated seconds per wall second of one metrics-only trial on
+  one core (no file; what a power pool runs), after a warm-up trial (compiled kernels loaded);
+* :func:`cold_start_s` — wall seconds of a fresh Python process that runs its first trial with an empty
+  numba cache (``NUMBA_CACHE_DIR`` pointed at a new folder: every kernel compiled, as after a fresh
+  install), and the same with the existing cache (``warm_start_s``);
+* :func:`dask_speedup_2_workers` — wall time of the same metrics-only trials (a pool's, fresh cache) on
+  an embedded LocalCluster of 1 and of 2 worker processes, each warmed up first (start-up not counted);
+  the speed-up is their ratio. On a machine whose cores are busy with other work it is lower than the
+  machine can do: say so when reporting it.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+_FIRST_TRIAL = """
+import time
+t0 = time.perf_counter()
+from experiment.app.pool import TrialTask, metrics_trial
+from experiment.operators.population import sample_operator_params
+from experiment.protocol import load_protocol
+from experiment import build_id
+p = load_protocol({scenario!r})
+metrics_trial(TrialTask(p.text, "CG-H", 1, sample_operator_params(1), 2, build_id()))
+print(time.perf_counter() - t0)
+"""
+
+
+def _task(scenario: str, seed: int, condition: str = "CG-H"):
+    from experiment import build_id
+    from experiment.app.pool import TrialTask
+    from experiment.operators.population import sample_operator_params
+    from experiment.protocol import load_protocol
+
+    return TrialTask(load_protocol(scenario).text, condition, seed, sample_operator_params(seed), seed ^ 0x5EED,
+                     build_id())
+
+
+def metrics_only_realtime_factor(scenario: str = "infrastructure_monitoring", seed: int = 3) -> dict[str, float]:
+    """``{"metrics_only_realtime_factor", "simulated_s", "wall_s"}`` of one metrics-only trial (full length)."""
+    from experiment.app.pool import metrics_trial
+
+    metrics_trial(_task(scenario, seed + 1))  # warm-up: kernels loaded, caches filled
+    t0 = time.perf_counter()
+    outcome = metrics_trial(_task(scenario, seed))
+    wall = time.perf_counter() - t0
+    return {"metrics_only_realtime_factor": outcome["duration_s"] / wall, "simulated_s": outcome["duration_s"],
+            "wall_s": wall}
+
+
+def _first_trial_seconds(env: dict[str, str], scenario: str) -> float:
+    t0 = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", _FIRST_TRIAL.format(scenario=scenario)], env=env, check=True,
+                          capture_output=True, text=True)
+    total = time.perf_counter() - t0
+    float(done.stdout.strip().splitlines()[-1])  # the child got through its trial
+    return total
+
+
+def cold_start_s(scenario: str = "power_grid") -> dict[str, float]:
+    """``{"cold_start_s", "warm_start_s"}``: a new process's first (metrics-only) trial, interpreter start
+    included, with an empty and with the existing numba cache."""
+    with tempfile.TemporaryDirectory(prefix="navstudy-cold-") as empty:
+        cold = _first_trial_seconds({**os.environ, "NUMBA_CACHE_DIR": empty}, scenario)
+    warm_env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    return {"cold_start_s": cold, "warm_start_s": _first_trial_seconds(warm_env, scenario)}
+
+
+def _warm(scenario: str) -> bool:
+    from experiment.app.pool import metrics_trial
+
+    metrics_trial(_task(scenario, 99))
+    return True
+
+
+def _timed_run(workers: int, jobs: list, cache: Path) -> float:
+    from experiment.app.engine import Engine, EngineConfig
+
+    with Engine(EngineConfig(workers=workers, cache_dir=cache, progress=False)) as engine:
+        client = engine.client()
+        client.wait_for_workers(workers)
+        client.run(_warm, "power_grid")
+        client.run(_warm, "infrastructure_monitoring")
+        t0 = time.perf_counter()
+        engine.run("trial", jobs)
+        return time.perf_counter() - t0
+
+
+def dask_speedup_2_workers(participants: int = 2) -> dict[str, float]:
+    """``{"dask_speedup_2_workers", "one_worker_s", "two_workers_s", "trials"}``: the pool trials of
+    ``participants`` simulated participants (full protocols) on 1, then 2 worker processes."""
+    from experiment.app.engine import Job
+    from experiment.app.pool import PoolSpec, metrics_trial, pool_tasks
+    from experiment.protocol import load_protocol
+
+    scenarios = tuple((s, load_protocol(s).text) for s in ("power_grid", "infrastructure_monitoring"))
+    spec = PoolSpec(scenarios, ("N", "CG-N", "CG-V", "CG-H"), 20200531, participants)
+    jobs = [Job(t.key(), metrics_trial, (t,)) for _, _, _, t in pool_tasks(spec)]
+    times = {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory(prefix="navstudy-bench-") as cache:
+            times[workers] = _timed_run(workers, jobs, Path(cache))
+    return {"dask_speedup_2_workers": times[1] / times[2], "one_worker_s": times[1], "two_workers_s": times[2],
+            "trials": float(len(jobs))}
+
+
+if __name__ == "__main__":  # python -m experiment.app.bench_scale: all three, as JSON
+    import json
+
+    print(json.dumps({**metrics_only_realtime_factor(), **cold_start_s(), **dask_speedup_2_workers()}, indent=1))
