@@ -31,6 +31,7 @@ import logging
 import os
 import sys
 import tempfile
+import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -135,9 +136,9 @@ class Interrupted(KeyboardInterrupt):
     """Ctrl-C during a run: ``done`` of ``total`` results are in the cache (the rest were cancelled). A
     KeyboardInterrupt, so a caller that does not handle it still stops as on Ctrl-C."""
 
-    def __init__(self, kind: str, done: int, total: int, cache: Path):
-        self.kind, self.done, self.total, self.cache = kind, done, total, cache
-        super().__init__(f"interrupted: {done} of {total} {kind} results done and kept in {cache}; "
+    def __init__(self, kind: str, done: int, total: int, kept: str):
+        self.kind, self.done, self.total = kind, done, total
+        super().__init__(f"interrupted: {done} of {total} {kind} tasks done and {kept}; "
                          "run the same command again to go on from there")
 
 
@@ -169,32 +170,39 @@ class Engine:
         if self.config.scheduler:
             return f"the Dask cluster at {self.config.scheduler}"
         n = self.config.workers or os.cpu_count() or 1
-        return f"an embedded Dask LocalCluster of {n} {'process' if self.config.processes else 'thread'}(es)"
+        kind = ("worker process" if n == 1 else "worker processes") if self.config.processes else (
+            "worker thread" if n == 1 else "worker threads")
+        return f"an embedded Dask LocalCluster of {n} {kind}"
 
-    def run(self, kind: str, jobs: Sequence[Job], desc: str | None = None) -> list[Any]:
-        """The results of ``jobs`` in order: from the cache, else computed on the cluster (and cached)."""
+    def run(self, kind: str, jobs: Sequence[Job], desc: str | None = None, *, cache: bool = True) -> list[Any]:
+        """The results of ``jobs`` in order: from the cache, else computed on the cluster (and cached).
+
+        ``cache=False``: every job runs and nothing is stored — for tasks whose work is a side effect
+        (e.g. a session writing its trial files); on Ctrl-C what they wrote is what is kept."""
         results: dict[str, Any] = {}
         todo: dict[str, Job] = {}
         for job in jobs:
             if job.key in results or job.key in todo:
                 continue
-            hit = self.cache.get(kind, job.key)
+            hit = self.cache.get(kind, job.key) if cache else _MISSING
             if hit is _MISSING:
                 todo[job.key] = job
             else:
                 results[job.key] = hit
         cached = len(results)
         if todo:
-            self._compute(kind, todo, results, desc or kind, total=cached + len(todo))
+            self._compute(kind, todo, results, desc or kind, total=cached + len(todo), cache=cache)
         self.stats.add(kind, cached, len(todo))
         return [results[job.key] for job in jobs]
 
-    def _compute(self, kind: str, todo: dict[str, Job], results: dict[str, Any], desc: str, total: int) -> None:
+    def _compute(self, kind: str, todo: dict[str, Job], results: dict[str, Any], desc: str, total: int,
+                 cache: bool) -> None:
         from distributed import as_completed
 
         client = self.client()
-        futures = {client.submit(job.fn, *job.args, key=f"{kind}-{key}", pure=False, retries=self.config.retries):
-                   key for key, job in todo.items()}
+        run_id = "" if cache else f"-{uuid.uuid4().hex}"  # uncached: never mistaken for an earlier run's result
+        futures = {client.submit(job.fn, *job.args, key=f"{kind}-{key}{run_id}", pure=False,
+                                 retries=self.config.retries): key for key, job in todo.items()}
         bar = tqdm(total=total, initial=total - len(todo), desc=desc, unit="task", file=sys.stderr,
                    disable=None if self.config.progress is None else not self.config.progress, dynamic_ncols=True)
         pending = set(futures)
@@ -202,14 +210,18 @@ class Engine:
             for future, value in as_completed(futures, with_results=True):
                 key = futures[future]
                 pending.discard(future)
-                self.cache.put(kind, key, value)
+                if cache:
+                    self.cache.put(kind, key, value)
                 results[key] = value
                 bar.set_postfix_str(todo[key].label, refresh=False)
                 bar.update()
         except KeyboardInterrupt:
             client.cancel(list(pending))
-            kept = sum(self.cache.path(kind, key).is_file() for key in todo)  # whatever the moment of Ctrl-C
-            raise Interrupted(kind, total - len(todo) + kept, total, self.cache.root) from None
+            if cache:  # whatever the moment of Ctrl-C, what is on disk is done
+                done = total - len(todo) + sum(self.cache.path(kind, key).is_file() for key in todo)
+            else:
+                done = len(results)
+            raise Interrupted(kind, done, total, f"kept in {self.cache.root}" if cache else "kept") from None
         except BaseException:
             client.cancel(list(pending))
             raise
@@ -229,8 +241,11 @@ class Engine:
         if not sched:
             n = self.config.workers or os.cpu_count() or 1
             where = {"host": "127.0.0.1"} if self.config.processes else {}  # threads: in-process comms, no port
+            # no dashboard; the scheduler's small HTTP server (health checks) on a free port of 127.0.0.1
+            quiet = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=self.config.processes,
-                                         dashboard_address=None, silence_logs=logging.ERROR, **where)
+                                         dashboard_address=None, scheduler_kwargs=quiet, silence_logs=logging.ERROR,
+                                         **where)
             return Client(self._cluster)
         try:
             if Path(sched).is_file():

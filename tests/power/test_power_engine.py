@@ -125,3 +125,15 @@ def test_an_unreachable_scheduler_is_one_message(tmp_path: Path):
     with Engine(EngineConfig(scheduler="tcp://127.0.0.1:9", cache_dir=tmp_path, connect_timeout=1)) as engine, \
             pytest.raises(UserError, match="cannot reach a Dask scheduler there"):
         engine.client()
+
+
+def test_uncached_jobs_always_run_and_store_nothing(tmp_path: Path):
+    import cloudpickle
+
+    cloudpickle.register_pickle_by_value(__import__(__name__))
+    jobs = [Job(f"P{i:02d}", _square, (i,), f"P{i:02d}") for i in range(3)]
+    with thread_engine(tmp_path / "cache") as engine:
+        assert engine.run("session", jobs, cache=False) == [0, 1, 4]
+        assert engine.run("session", jobs, cache=False) == [0, 1, 4]
+        assert engine.stats.computed["session"] == 6
+    assert not (tmp_path / "cache" / "session").exists()
