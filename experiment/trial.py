@@ -229,6 +229,27 @@ def run_trial(
     (:class:`~experiment.devices.base.DeviceFaultError`, :class:`~experiment.devices.base.TrialAborted`) is
     raised on.
     """
+    try:
+        return _run_trial(protocol, condition, seed, device, out=out, info=info, progress=progress,
+                          wall_clock_start=wall_clock_start, fsync=fsync, pause_prompt=pause_prompt)
+    finally:
+        device.close()  # force off, whatever happened (closing twice is harmless)
+
+
+def _run_trial(
+    protocol: Protocol,
+    condition: Condition | str,
+    seed: int,
+    device: InputDevice,
+    *,
+    out: Path | None = None,
+    info: TrialInfo = TrialInfo(),
+    progress: Callable[[float, float], None] | None = None,
+    wall_clock_start: str | None = None,
+    fsync: bool = True,
+    pause_prompt: Callable[[str], str] | None = None,
+) -> TrialResult:
+    """:func:`run_trial` without the guarantee that the device is closed."""
     condition = get_condition(condition) if isinstance(condition, str) else condition
     ctrl = Controller(protocol.controller)
     plant = protocol.plant
@@ -339,7 +360,5 @@ def run_trial(
         if writer is not None:
             writer.abort(f"{type(exc).__name__}: {exc}")
         raise
-    finally:
-        device.close()
     timing = live.summary() if live is not None else None
     return TrialResult(outcome, final, k, time.perf_counter() - wall0, tally.lam[:k].copy(), timing)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiment.devices.base import DeviceError
 from experiment.devices.fake_sdk import FakeSdk, build_fake_sdk, compiler
 from experiment.devices.live import open_live_device
 from experiment.devices.mapping import DeviceConfig
@@ -70,7 +71,10 @@ def live_benchmark(seconds: float = 10.0, stalls: int = 20) -> dict:
     if compiler() is None:
         return dict.fromkeys(LIVE_KEYS)
     with tempfile.TemporaryDirectory() as tmp:
-        lib = build_fake_sdk(Path(tmp))
+        try:
+            lib = build_fake_sdk(Path(tmp))
+        except (DeviceError, OSError):  # no fake_dhd.c installed, or it does not compile here
+            return dict.fromkeys(LIVE_KEYS)
         sdk = FakeSdk(lib)
         out = _paced_trial(lib, sdk, seconds, Path(tmp))
         obs = Observation.build(0.0, 0.05, np.zeros(3), np.zeros(2), np.zeros((4, 2)))
@@ -83,7 +87,7 @@ def live_benchmark(seconds: float = 10.0, stalls: int = 20) -> dict:
 def live_rows(result: dict) -> list[tuple[str, str, str]]:
     """The live numbers as rows of the bench table."""
     if result.get("device_period_us_p99") is None:
-        return [("live device loop", "—", "not measured: no C compiler for the fake Omega.6")]
+        return [("live device loop", "—", "not measured: the fake Omega.6 could not be built (C compiler?)")]
     rt = "real-time priority" if result["device_realtime"] else "normal priority (no real-time permission)"
     return [
         ("device thread period, median", f"{result['device_period_us_median']:.0f} µs", f"1 kHz, fake Omega.6, {rt}"),

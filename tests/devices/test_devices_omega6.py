@@ -188,3 +188,11 @@ def test_the_force_is_switched_off_at_interpreter_exit(fake_sdk_path, tmp_path):
     calls, max_norm, fx, fy, fz, enabled, is_open = log.read_text().split()
     assert float(max_norm) == pytest.approx(3.0)  # the force was on
     assert (float(fx), float(fy), float(fz), enabled, is_open) == (0.0, 0.0, 0.0, "0", "0")
+
+
+def test_a_trial_that_cannot_start_still_releases_the_device(fake_sdk, tmp_path):
+    (tmp_path / "t.mcap").write_bytes(b"precious")
+    with pytest.raises(FileExistsError, match="never overwritten"):
+        run_trial(short("power_grid", 1.0), "CG-H", 1, omega6(fake_sdk), out=tmp_path / "t.mcap")
+    assert_force_off(fake_sdk)
+    assert (tmp_path / "t.mcap").read_bytes() == b"precious"
