@@ -13,7 +13,14 @@ One control step of dt (the protocol's control rate), simulated time t → t + d
 3. the scenario applies its rules to the real and the estimated robot's step segments (events);
 4. the step's messages are written (the low-rate /path and /scene at their own rates; events flush);
 5. the trial ends when the scenario is done (the fourth switch; the operator ending #2), or at the time
-   limit. With a paced (live) device the loop waits for the wall clock before each step.
+   limit.
+
+With a paced (live) device the loop runs under :class:`experiment.live.LiveLoop`: it waits for the wall
+clock before each step, logs its own timing on /live/timing, and Ctrl-C pauses it (force off, resume or
+abort). A device fault or a stall (:class:`~experiment.devices.base.DeviceFaultError`, raised by the
+device's ``read``) or an abort ends the trial early: /trial/outcome says ``ended_by`` "device_fault",
+"stall" or "aborted" with the ``reason``, and the file is kept as ``.partial``. Unpaced trials log exactly
+what they logged before live devices existed.
 """
 
 from __future__ import annotations
