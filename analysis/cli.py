@@ -55,7 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="order of the levels, comma-separated (default: N,CG-N,CG-V,CG-H when those are the levels, "
         "else order of first appearance)",
     )
-    p.add_argument("--json", metavar="OUT", help="also write the results to this JSON file")
+    p.add_argument("--json", metavar="OUT", help="also write the results to this JSON file (a new file)")
+    p.add_argument("--force", action="store_true", help="replace the --json file if it exists")
     p.set_defaults(func=run_anova)
 
     r = sub.add_parser(
@@ -72,6 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     r.add_argument("data", metavar="DATA", help="the data folder (with registry.sqlite and trials/)")
     r.add_argument("--out", metavar="DIR", help="where to write the report (default: DATA/report)")
+    r.add_argument("--force", action="store_true", help="replace a report already in the output folder")
     r.set_defaults(func=run_report)
 
 
@@ -83,6 +85,8 @@ def run_anova(args: argparse.Namespace) -> int:
 
     try:
         levels = _parse_levels(args.levels)
+        if args.json:
+            _check_new_file(Path(args.json), Path(args.file), force=args.force)
         data = read_long_csv(args.file, dv=args.dv, within=args.within, subject=args.subject)
         rep = rm_report(
             data,
@@ -109,7 +113,7 @@ def run_report(args: argparse.Namespace) -> int:
     from analysis.report.build import build_report
 
     try:
-        result = build_report(args.data, args.out)
+        result = build_report(args.data, args.out, replace=args.force)
     except AnalysisError as exc:
         print(f"navstudy report: error: {exc}", file=sys.stderr)
         return 2
@@ -119,6 +123,8 @@ def run_report(args: argparse.Namespace) -> int:
         print(f"not analysed ({len(result.excluded)}):")
         for line in result.excluded:
             print(f"  {line}")
+    for line in result.caveats:
+        print(f"note: {line}")
     print(f"report: {result.html}")
     print(
         f"also: {result.results_json.name}, {result.trials_csv.name}, {result.questionnaire_csv.name}, "
@@ -134,6 +140,16 @@ def _parse_levels(text: str | None) -> list[str] | None:
     if any(not lvl for lvl in levels):
         raise AnalysisError(f"--levels {text!r}: an empty level name (write the levels as A,B,C)")
     return levels
+
+
+def _check_new_file(path: Path, source: Path, *, force: bool) -> None:
+    """An output file must not be the input, nor replace a file unless ``force``."""
+    if path.exists() and source.exists() and path.resolve() == source.resolve():
+        raise AnalysisError(f"--json {path} is the input file itself: give another file name")
+    if path.is_dir():
+        raise AnalysisError(f"--json {path} is a folder: give a file name")
+    if path.exists() and not force:
+        raise AnalysisError(f"--json {path} exists: it is not replaced unless you give --force")
 
 
 def _write_json(path: Path, payload: dict) -> None:

@@ -332,6 +332,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     doc = plan_document(study, args.data)
     print(format_plan(doc))
     if args.json is not None:
+        if args.json.exists() and not getattr(args, "force", False):
+            raise ParticipantsError(f"--json {args.json} exists: it is not replaced unless you give --force")
         try:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(doc, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
@@ -457,6 +459,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_protocol_argument(plan)
     plan.add_argument("--json", type=Path, metavar="FILE", help="also write the plan and balance as JSON")
+    plan.add_argument("--force", action="store_true", help="replace the --json file if it exists")
     plan.set_defaults(func=_guard("plan", cmd_plan))
 
     q = sub.add_parser("questionnaire", help="the post-session ratings (0-10 per condition, preferred condition)")

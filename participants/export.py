@@ -151,17 +151,26 @@ def _join_metrics(trials: pd.DataFrame, metrics: pd.DataFrame, data_dir: Path) -
     return merged, unmatched
 
 
+EXPORT_FILES = ("trials.csv", "questionnaire.csv", "participants.csv", "demographics.csv", "unmatched_metrics.csv")
+
+
 def export_tables(
     data_dir: str | Path,
     out_dir: str | Path,
     trial_metrics: pd.DataFrame | None,
     with_demographics: bool = False,
+    *,
+    force: bool = False,
 ) -> dict[str, Path]:
-    """Write the tidy tables (module docstring); return ``{table name: path}`` of the files written."""
+    """Write the tidy tables (module docstring); return ``{table name: path}`` of the files written.
+
+    An ``out_dir`` that already holds any of the tables is refused unless ``force`` (nothing is
+    overwritten without being asked); one that is a file, or cannot be made, is refused naming it.
+    """
     data_dir = Path(data_dir)
     out_dir = Path(out_dir)
     registry = Registry(data_dir, read_only=True)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    _check_out_dir(out_dir, force)
     written: dict[str, Path] = {}
 
     trials = trials_frame(registry)
@@ -181,6 +190,21 @@ def export_tables(
         written["demographics"] = out_dir / "demographics.csv"
         demographics_frame(people).to_csv(written["demographics"], index=False)
     return written
+
+
+def _check_out_dir(out_dir: Path, force: bool) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ParticipantsError(f"--out {out_dir} is a file: give a folder for the tables")
+    found = [name for name in EXPORT_FILES if (out_dir / name).exists()]
+    if found and not force:
+        raise ParticipantsError(
+            f"{out_dir} already holds {', '.join(found)}: the tables are not replaced unless you give --force "
+            "(or choose another --out folder)"
+        )
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParticipantsError(f"cannot create the folder {out_dir}: {exc.strerror or exc}") from None
 
 
 _QUESTIONNAIRE_COLUMNS = [

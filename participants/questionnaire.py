@@ -210,6 +210,7 @@ def read_csv_answers(path: str | Path, study: Study, pseudonym: str | None = Non
     for rownum, row in enumerate(reader, start=2):
         if all((v or "").strip() == "" for v in row.values() if isinstance(v, str)):
             continue  # a blank line
+        _check_width(path, rownum, row, header)
         who = (row.get("participant") or "").strip() if "participant" in header else pseudonym
         if not who:
             raise ParticipantsError(f"{path}: row {rownum}, column 'participant': empty")
@@ -233,6 +234,15 @@ def read_csv_answers(path: str | Path, study: Study, pseudonym: str | None = Non
     if not ratings:
         raise ParticipantsError(f"{path}: no answers" + (f" for {pseudonym}" if pseudonym else ""))
     return {who: _csv_answers(path, study, who, per, prefs) for who, per in ratings.items()}
+
+
+def _check_width(path: Path, rownum: int, row: dict[Any, Any], header: list[str]) -> None:
+    """A row with more or fewer fields than the header (a shifted column, a stray delimiter) is refused."""
+    extra = row.get(None) or []  # DictReader puts surplus fields under the key None
+    short = sum(1 for h in header if row.get(h) is None)  # and gives None to the missing ones
+    if extra or short:
+        n = len(header) + len(extra) - short
+        raise ParticipantsError(f"{path}: row {rownum}: {n} fields, but the header has {len(header)}")
 
 
 def _csv_reader(path: Path, pseudonym: str | None) -> tuple[csv.DictReader, list[str]]:

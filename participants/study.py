@@ -12,6 +12,7 @@ must exist and be a protocol of that scenario (its ``[protocol] scenario`` is th
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from dataclasses import dataclass
@@ -161,7 +162,7 @@ def _range_text(lim: dict) -> str:
 
 _CHECKS = {
     "int": lambda v, lim: _is_int(v) and _in_range(v, lim),
-    "number": lambda v, lim: (_is_int(v) or isinstance(v, float)) and _in_range(v, lim),
+    "number": lambda v, lim: (_is_int(v) or (isinstance(v, float) and math.isfinite(v))) and _in_range(v, lim),
     "text": lambda v, lim: isinstance(v, str) and (not lim.get("nonempty") or v.strip() != ""),
     "choice": lambda v, lim: isinstance(v, str) and v in lim["choices"],
     "pattern": lambda v, lim: isinstance(v, str) and lim["regex"].match(v) is not None,

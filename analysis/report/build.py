@@ -18,7 +18,8 @@ plus the preferred condition per scenario (counts), λ_min(P⁻¹) over time of 
 participant (Fig. 7), the tiles of one participant in #2 (Fig. 5), and descriptive tables of the
 secondary measures (completion time in s, estimation error, path length, operator effort).
 
-Written into the output folder (default ``DATA/report``, files replaced on every run):
+Written into the output folder (default ``DATA/report``). A folder that already holds a report is
+refused unless ``replace`` (``navstudy report --force``): nothing is overwritten without being asked.
 
 ``report.html``       from ``templates/report.html.j2`` (:mod:`analysis.report.page`); self-contained
                       (figures embedded as base64 PNG; no external file, font or script);
@@ -76,6 +77,8 @@ class ReportResult:
     headlines: list[Headline]
     preferences: dict[str, dict[str, int]]
     results: dict = field(repr=False, default_factory=dict)
+    caveats: list[str] = field(default_factory=list)
+    """Problems of files (or of the registry) that were analysed all the same, one line each."""
 
     def summary_lines(self) -> list[str]:
         lines = []
@@ -89,20 +92,49 @@ class ReportResult:
         return lines
 
 
-def build_report(data_dir: str | Path, out_dir: str | Path | None = None, *, draw: bool = True) -> ReportResult:
+def build_report(
+    data_dir: str | Path, out_dir: str | Path | None = None, *, draw: bool = True, replace: bool = True
+) -> ReportResult:
     """Read the data folder, run every test, draw every figure and write the report files.
 
     ``draw=False`` leaves out the figures (statistics, tables and text only; a few seconds faster).
+    ``replace=False``: an output folder that already holds a report is refused (:func:`existing_report`).
 
     Raises :class:`AnalysisError` for a folder that is not a data folder or has no trial to analyse.
     """
     t0 = time.perf_counter()
     study = read_study(data_dir)
+    if not replace:
+        refuse_existing_report(Path(out_dir) if out_dir is not None else study.data_dir / "report")
     out = report_folder(study.data_dir, out_dir)
     results = analyse_study(study)
     figs = draw_figures(study, results, out) if draw else None
     paths = write_report(out, study, results, figs)
     return _result(paths, study, results, figs, seconds=time.perf_counter() - t0)
+
+
+REPORT_FILES = ("report.html", "results.json", "trials.csv", "questionnaire.csv", "problems.csv", "results.tex")
+
+
+def existing_report(out: Path) -> list[Path]:
+    """The files of an earlier report in ``out`` (the fixed names and the figures ``fig_*.png|svg``)."""
+    if not out.is_dir():
+        return []
+    figs = sorted(p for p in out.glob("fig_*") if p.suffix in (".png", ".svg"))
+    return [out / name for name in REPORT_FILES if (out / name).exists()] + figs
+
+
+def refuse_existing_report(out: Path) -> None:
+    """:class:`AnalysisError` when ``out`` already holds a report (or is a file)."""
+    if out.exists() and not out.is_dir():
+        raise AnalysisError(f"the report folder {out} is a file: give --out a folder")
+    found = existing_report(out)
+    if found:
+        names = ", ".join(p.name for p in found[:3]) + (f" and {len(found) - 3} more" if len(found) > 3 else "")
+        raise AnalysisError(
+            f"{out} already holds a report ({names}): it is not replaced unless you give --force "
+            "(or choose another --out folder)"
+        )
 
 
 def report_folder(data_dir: Path, out_dir: str | Path | None) -> Path:
@@ -181,6 +213,7 @@ def _result(
         read_seconds=table.seconds,
         seconds=seconds,
         excluded=[p.line() for p in table.excluded],
+        caveats=[p.line() for p in table.problems if not p.excluded],
         headlines=results.headlines,
         preferences=results.document["preferences"],
         results=results.document,

@@ -6,8 +6,11 @@ recomputes each trial's metrics from the per-step messages and the task events (
 — the ``/trial/outcome`` message is only cross-checked, and every disagreement becomes a note of that
 trial. Only the latest complete attempt of each participant × scenario × condition is analysed;
 everything that is not analysed is named in :attr:`TrialTable.problems` with the reason: ``.partial``
-files (aborted attempts), salvaged (killed / truncated) files, unreadable files, counterfactual re-runs,
-superseded attempts, attempts the registry records as not complete, withdrawn participants.
+files (aborted attempts), salvaged (killed / truncated / damaged) files, unreadable files, counterfactual
+re-runs, superseded attempts, attempts the registry records as not complete, withdrawn participants, files
+whose metadata disagrees with their place in the data folder or names a scenario, condition or log format
+navstudy does not know, and files with an impossible metric (infinite, or negative where it cannot be).
+A data folder without a registry is analysed as found, with that caveat in the problems.
 
 The metrics and their definitions are those of :mod:`experiment.log.metrics` (one definition for the
 analysis, ``navstudy inspect`` and replay).
@@ -64,6 +67,10 @@ COLUMNS: tuple[str, ...] = (
 
 NO_DATA_FOLDER = "{path} is not a navstudy data folder: it has neither registry.sqlite nor a trials/ folder"
 NOT_A_FOLDER = "{path}: no such folder"
+NO_REGISTRY = (
+    "no registry.sqlite in the data folder: withdrawn participants and aborted attempts cannot be left out; "
+    "the trial files are analysed as found"
+)
 NO_TRIALS = "{path}: no complete trial files to analyse (looked for trials/<participant>/<scenario>/*.mcap{extra})"
 
 _FILE_NAME = re.compile(r"^(?P<position>\d+)_(?P<condition>.+)_a(?P<attempt>\d+)\.mcap(?P<partial>\.partial)?$")
@@ -89,7 +96,8 @@ def scenario_order(scenarios: Iterable[str]) -> list[str]:
 @dataclass(frozen=True)
 class TrialProblem:
     """A file (or registry row) not analysed, or analysed with a caveat. ``kind``: partial, salvaged,
-    unreadable, counterfactual, superseded, registry, withdrawn, metadata, duplicate, missing."""
+    unreadable, counterfactual, superseded, registry, withdrawn, metadata (path and metadata disagree, an
+    unknown scenario, condition or log format), values (an impossible metric), duplicate, missing."""
 
     file: str
     kind: str
@@ -205,8 +213,11 @@ def _read_one(path: str) -> tuple[str, dict | None, str]:
     }
     if log.complete and not log.salvaged and not log.metadata.get("counterfactual_of"):
         try:
-            m = compute_metrics(log)
-        except Exception as exc:  # a malformed payload: name it, do not crash the report
+            with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused by _untrustworthy
+                m = compute_metrics(log)
+        except KeyError as exc:  # a malformed payload: name it, do not crash the report
+            return path, result, f"metrics could not be computed: a message has no field {exc.args[0]!r}"
+        except Exception as exc:
             return path, result, f"metrics could not be computed ({type(exc).__name__}: {exc})"
         result["metrics"] = m
     return path, result, ""
@@ -237,6 +248,8 @@ def read_trials(data_dir: str | Path, *, workers: int | None = None, require: bo
     rows = _select(candidates, problems, reg)
     if reg is not None:
         problems += _registry_problems(data_dir, reg, rows, problems)
+    elif rows:
+        problems.append(TrialProblem("registry.sqlite", "registry", NO_REGISTRY, excluded=False))
     df = _frame(rows)
     problems.sort(key=lambda p: (not p.excluded, p.file))
     table = TrialTable(data_dir, df, problems, files_read=len(finished), seconds=time.perf_counter() - t0, registry=reg)
@@ -308,15 +321,53 @@ def _candidates(
             problems.append(problem)
             continue
         row = _row(r, ident, res["metadata"], res, reg)
-        mismatch = [
-            f"{k} {ident[k]!r} in the path but {row[k]!r} in the metadata"
-            for k in ("participant", "scenario", "condition", "attempt")
-            if k in ident and str(ident[k]) != str(row[k])
-        ]
-        if mismatch:
-            row["_notes"].append("; ".join(mismatch) + " (the metadata is used)")
+        problem = _untrustworthy(row, ident, res)
+        if problem is not None:
+            problems.append(problem)
+            continue
         candidates.append(row)
     return candidates
+
+
+#: Metrics that can be negative (every other one is a time, a count, a length or λ_min of an information
+#: matrix: never below 0).
+SIGNED_METRICS = frozenset({"tile_difference"})
+
+
+def _untrustworthy(row: dict[str, Any], ident: dict[str, Any], res: dict) -> TrialProblem | None:
+    """Why a readable file's row cannot be trusted (None: it can): its metadata and its place in the data
+    folder disagree (a file copied or renamed by hand: neither can be believed), a scenario or condition
+    navstudy does not run, a log format this reader does not know, or an impossible metric value."""
+    who = {k: row[k] for k in ("participant", "scenario", "condition")}
+    md = res["metadata"]
+
+    def refuse(kind: str, what: str) -> TrialProblem:
+        return TrialProblem(row["file"], kind, f"{what}: not analysed", attempt=row["attempt"], **who)
+
+    mismatch = [
+        f"{k} {ident[k]!r} in the path but {row[k]!r} in the metadata"
+        for k in ("participant", "scenario", "condition", "attempt")
+        if k in ident and str(ident[k]) != str(row[k])
+    ]
+    if mismatch:
+        return refuse("metadata", "; ".join(mismatch) + " (a file moved or renamed by hand? neither can be trusted)")
+    version = md.get("format_version")
+    if version is not None and version != lf.FORMAT_VERSION:
+        return refuse("metadata", f"log format {version!r}, this navstudy reads format {lf.FORMAT_VERSION!r} "
+                                  "(a file of a newer navstudy: upgrade navstudy to analyse it)")
+    if row["scenario"] not in SCENARIO_ORDER:
+        return refuse("metadata", f"scenario {row['scenario']!r} is none of {', '.join(SCENARIO_ORDER)}")
+    if row["condition"] not in PAPER_LEVELS:
+        return refuse("metadata", f"condition {row['condition']!r} is none of {', '.join(PAPER_LEVELS)}")
+    for key in METRICS:
+        value = row[key]
+        if value is None or (isinstance(value, float) and np.isnan(value)):
+            continue  # not defined for this scenario
+        if np.isinf(value):
+            return refuse("values", f"{key} is {value} (the logged values overflow)")
+        if value < 0 and key not in SIGNED_METRICS:
+            return refuse("values", f"{key} = {value:g} is impossible (it is never below 0)")
+    return None
 
 
 def _unusable(r: str, ident: dict[str, Any], res: dict | None, err: str) -> TrialProblem | None:

@@ -16,7 +16,15 @@ from typing import Any
 from experiment.live import format_timing, timing_summary
 from experiment.log import format as lf
 from experiment.log.reader import TrialLog
-from experiment.replay.verify import METRIC_ROWS, format_metric, load_trial, status_line, trial_metrics
+from experiment.replay.verify import (
+    METRIC_ROWS,
+    SHAPE_ERRORS,
+    format_metric,
+    load_trial,
+    malformed,
+    status_line,
+    trial_metrics,
+)
 
 __all__ = ["format_inspection", "inspect_trial"]
 
@@ -38,7 +46,12 @@ def inspect_trial(source: Path | str | TrialLog) -> dict:
     """A JSON-ready summary of one trial log (see the module docstring)."""
     log = source if isinstance(source, TrialLog) else load_trial(source)
     md = log.metadata
-    metrics, where = trial_metrics(log)
+    notes = list(log.notes)
+    try:
+        metrics, where = trial_metrics(log)
+    except SHAPE_ERRORS as exc:  # a log whose messages do not have their schemas' shape: say so, go on
+        metrics, where = {}, "not available"
+        notes.append(str(malformed(log, exc, "its metrics cannot be computed")))
     channels = {}
     topics = [t for t in lf.CHANNELS if t in log.messages] + sorted(set(log.messages) - set(lf.CHANNELS))
     for t in topics:
@@ -59,7 +72,7 @@ def inspect_trial(source: Path | str | TrialLog) -> dict:
         "metrics": metrics,
         "metrics_from": where,
         "live_timing": timing_summary(log.payloads(lf.TOPIC_LIVE_TIMING)),
-        "notes": list(log.notes),
+        "notes": notes,
     }
     return _jsonable(out)
 

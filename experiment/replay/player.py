@@ -37,7 +37,16 @@ import jinja2
 from experiment.errors import UserError
 from experiment.log import format as lf
 from experiment.log.reader import TrialLog
-from experiment.replay.verify import METRIC_ROWS, format_metric, load_trial, logged_protocol, status_line, trial_metrics
+from experiment.replay.verify import (
+    METRIC_ROWS,
+    SHAPE_ERRORS,
+    format_metric,
+    load_trial,
+    logged_protocol,
+    malformed,
+    status_line,
+    trial_metrics,
+)
 
 __all__ = ["GIF_MAX_FRAMES", "player_data", "player_html", "write_gif", "write_html"]
 
@@ -272,12 +281,20 @@ def _meta(log: TrialLog, t_s: list[float], stride: int, steps: int) -> dict:
 
 
 def player_data(source: Path | str | TrialLog, *, max_frames: int = DEFAULT_MAX_FRAMES) -> dict:
-    """The player's JSON data of a trial log (see the module docstring)."""
+    """The player's JSON data of a trial log (see the module docstring). A log whose messages do not have
+    their schemas' shape raises :class:`~experiment.replay.verify.TrialFileError` naming the first such one."""
     log = source if isinstance(source, TrialLog) else load_trial(source)
     try:
         protocol = logged_protocol(log)
     except UserError:
         protocol = None
+    try:
+        return _player_data(log, protocol, max_frames)
+    except SHAPE_ERRORS as exc:
+        raise malformed(log, exc, "the player cannot show this log") from None
+
+
+def _player_data(log: TrialLog, protocol, max_frames: int) -> dict:
     steps = len(log.messages.get(lf.TOPIC_ESTIMATE_POSE, []))
     idx, stride = _frame_indices(steps, max_frames)
     frames = _frames(log, idx, protocol.feedback.arrow_scale if protocol is not None else 1.0)

@@ -98,6 +98,11 @@ def load_trial(path: Path | str) -> TrialLog:
         raise TrialFileError(str(e)) from None
     except OSError as e:
         raise TrialFileError(f"{path}: cannot read it ({e.strerror or e})") from None
+    if not log.metadata and log.salvaged and not log.damaged:
+        raise TrialFileError(
+            f"{path}: cut off after {path.stat().st_size} bytes, before its {lf.METADATA_NAME!r} record was "
+            "complete (a writer killed at once, or a truncated copy): nothing to replay"
+        )
     if not log.metadata:
         raise TrialFileError(
             f"{path}: an MCAP file without navstudy trial metadata (no {lf.METADATA_NAME!r} record): "
@@ -121,13 +126,63 @@ def logged_protocol(log: TrialLog) -> Protocol:
         raise TrialFileError(f"the logged protocol cannot be used: {e}") from None
 
 
+MAX_COMMAND_RATE = 1000.0
+"""m/s: a logged u_h beyond this is no operator's command (a protocol caps any rate of the path at
+100 m/s, the devices map the handle to well under 10 m/s); replaying it would only overflow."""
+
+
+def _command_problem(payload: Any) -> str | None:
+    """What makes a logged ``/operator/command`` payload unusable as replay input (None: nothing)."""
+    if not isinstance(payload, dict):
+        return f"the message is a {type(payload).__name__}, not an object"
+    u_h, ended = payload.get("u_h", _MISSING), payload.get("ended", _MISSING)
+    if u_h is _MISSING or ended is _MISSING:
+        return f"it has no {'u_h' if u_h is _MISSING else 'ended'} field"
+    numbers = isinstance(u_h, list) and len(u_h) == 2 and all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in u_h)
+    if not numbers:
+        return f"u_h must be two finite numbers, got {_show(u_h)}"
+    if max(abs(v) for v in u_h) > MAX_COMMAND_RATE:
+        return f"u_h {_show(u_h)} is beyond any operator's command (at most {MAX_COMMAND_RATE:g} m/s)"
+    if not isinstance(ended, bool):
+        return f"ended must be true or false, got {_show(ended)}"
+    return None
+
+
 def logged_inputs(log: TrialLog) -> tuple[list[list[float]], list[bool], str]:
-    """(u_h per step, ended per step, device name) from ``/operator/command``."""
+    """(u_h per step, ended per step, device name) from ``/operator/command``; a command that cannot be
+    replayed (not two finite numbers, beyond :data:`MAX_COMMAND_RATE`, no ``ended`` flag) raises
+    :class:`TrialFileError` naming the file, the message and what was expected."""
+    for i, (t, payload) in enumerate(log.messages.get(lf.TOPIC_OPERATOR_COMMAND, [])):
+        problem = _command_problem(payload)
+        if problem is not None:
+            raise TrialFileError(f"{log.path}: {lf.TOPIC_OPERATOR_COMMAND} message #{i} at t = {t / 1e9:.3f} s "
+                                 f"cannot be replayed: {problem}")
     cmds = log.payloads(lf.TOPIC_OPERATOR_COMMAND)
     u_h = [list(c["u_h"]) for c in cmds]
     ended = [bool(c["ended"]) for c in cmds]
-    device = cmds[0]["device"] if cmds else log.metadata.get("operator", "replay")
+    device = str(cmds[0].get("device", "")) if cmds else ""
+    device = device or log.metadata.get("operator", "replay")
     return u_h, ended, device
+
+
+#: Exceptions a payload of the wrong shape raises where the messages are read (a field missing, a string
+#: where a number belongs ...): :func:`malformed` turns them into a message naming the file and the message.
+SHAPE_ERRORS = (KeyError, IndexError, TypeError, ValueError, AttributeError)
+
+
+def malformed(log: TrialLog, exc: BaseException, what: str) -> TrialFileError:
+    """A :class:`TrialFileError` for a log whose messages do not have their schema's shape: it names the
+    first message that fails its topic's JSON schema (looked for only now, when something failed), else the
+    exception. ``what``: what could not be done (e.g. "the player cannot show it")."""
+    for topic in (t for t in lf.CHANNELS if t in log.messages):
+        for i, (t, payload) in enumerate(log.messages[topic]):
+            found = lf.problems(topic, payload)
+            if found:
+                return TrialFileError(f"{log.path}: {topic} message #{i} at t = {t / 1e9:.3f} s does not fit its "
+                                      f"schema {lf.CHANNELS[topic][0]} ({found[0]}): {what}")
+    return TrialFileError(f"{log.path}: a message does not have the shape the log format gives it "
+                          f"({type(exc).__name__}: {exc}): {what}")
 
 
 def file_sha256(path: Path | str) -> str:

@@ -99,6 +99,7 @@ class Registry:
         if self.read_only:
             raise ParticipantsError(f"the registry {self.path} was opened read-only: nothing can be written")
         with self.connect() as conn:
+            _refuse_if_damaged(conn, self.path)  # writing into a damaged file would spread the damage
             conn.execute("BEGIN IMMEDIATE")
             try:
                 yield conn
@@ -580,3 +581,12 @@ def _answers(conn: sqlite3.Connection, qid: int) -> QuestionnaireAnswers:
 
 
 __all__ = ["Registry"]
+
+
+def _refuse_if_damaged(conn: sqlite3.Connection, path: Path) -> None:
+    """SQLite's ``PRAGMA quick_check`` (milliseconds on a registry): a damaged file is refused before any
+    write, with the advice to restore the backup (a corrupt page SQLite reports itself goes the same way)."""
+    found = [row[0] for row in conn.execute("PRAGMA quick_check").fetchall()]
+    if found != ["ok"]:
+        raise advice.damaged(path, f"SQLite's quick check found: {found[0]}" + (
+            f" and {len(found) - 1} more problem(s)" if len(found) > 1 else ""))

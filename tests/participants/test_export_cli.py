@@ -88,7 +88,9 @@ def test_plan_command_text_and_json(data, tmp_path, capsys):
     for _ in range(2):
         run_cli(["participants", "add", "--data", str(data)])
     capsys.readouterr()
-    assert run_cli(["plan", str(data), "--json", str(out_json)]) == 0
+    assert run_cli(["plan", str(data), "--json", str(out_json)]) == 2  # never replaced unasked
+    assert "not replaced unless you give --force" in capsys.readouterr().err
+    assert run_cli(["plan", str(data), "--json", str(out_json), "--force"]) == 0
     doc2 = json.loads(out_json.read_text())
     assert [p["id"] for p in doc2["participants"][:3]] == ["P01", "P02", None]
     assert doc2["participants"][0]["condition_order"] == first["condition_order"]
