@@ -39,6 +39,7 @@ import numpy as np
 
 from experiment.control import kernel
 from experiment.control.conditions import Condition
+from experiment.control.ekf import EKF_UPDATES
 from experiment.control.gramian import log_schatten_gramian_and_gradient
 from experiment.control.priority import prioritized_solution
 from experiment.control.saturation import SATURATION_RULES
@@ -60,7 +61,7 @@ class ControllerConfig:
 
     The protocol file sets them (keys named as the fields). A field added after logs were made has the
     default that reproduces those logs (``user_leash``, ``saturation``, ``v_guard``,
-    ``measurement_variance_rate``); the shipped protocols set the corrected values.
+    ``measurement_variance_rate``, ``ekf_update``); the shipped protocols set the corrected values.
     """
 
     sensor: SensorModel = field(default_factory=SensorModel.paper)
@@ -92,6 +93,9 @@ class ControllerConfig:
     # Hz: sensor.r_diag is the variance of one reading at this rate; at f_m a reading has r_diag · f_m / it,
     # so the information per second does not depend on f_m. None: r_diag per reading at any rate (older logs)
     measurement_variance_rate: float | None = None
+    # the EKF's measurement update: "first_order" (older logs) or "second_order" (exact moments of the
+    # squared distances, consistent while converging from a large start error; experiment.control.ekf)
+    ekf_update: str = "first_order"
     rank_eps: float = 1e-9  # singular values above it are removed by the projectors (priority)
     sigma0: float = 1e-3  # damping starts below this singular value (priority)
     lambda_max: float = 1e-2  # largest damping λ of the pseudo-inverse (priority)
@@ -109,7 +113,7 @@ class ControllerConfig:
 def _check_config(c: ControllerConfig) -> None:
     """ValueError naming the field, the value and what was expected."""
     choices = {"user_task": ("point", "centroid"), "feedback_projection": ("user", "paper"),
-               "saturation": SATURATION_RULES}
+               "saturation": SATURATION_RULES, "ekf_update": EKF_UPDATES}
     for name, options in choices.items():
         if getattr(c, name) not in options:
             expected = " or ".join(repr(o) for o in options)

@@ -8,6 +8,15 @@ P⁻ = F P Fᵀ + G Q_u Gᵀ. Update in information form,
 so a marker with weight zero contributes exactly nothing (its rows are dropped, never inverted). This is
 the same information recursion whose noise-free limit is the Constructibility Gramian (eq. 4). The
 update is compiled with numba (it runs every control step); the 3 × 3 algebra is written out.
+
+The second-order update (``ControllerConfig.ekf_update = "second_order"``): a squared distance is
+quadratic in the position, z_i = ‖p̂ − F_i‖² + 2 (p̂ − F_i)ᵀ δ + δᵀδ + ν_i with δ = p − p̂, so for a Gaussian
+prior its mean and covariance are known exactly: E[δᵀδ] = tr P_xy, and δᵀδ, common to all markers, adds
+2 tr(P_xy²) 𝟙𝟙ᵀ to the innovation covariance (the third moments vanish). The first-order update drops
+both — harmless once the estimate is good, overconfident while it converges from the paper's 1.5 m start
+error (the covariance collapses to centimetres with the error still near a metre). The second-order
+update uses the exact moments: ẑ_i = h_i(q̂) + tr P_xy, S = C P Cᵀ + R_W + 2 tr(P_xy²) 𝟙𝟙ᵀ, K = P Cᵀ S⁻¹,
+over the readings with w_i > 0 only (R_W,ii = R_ii / w_i², the others are dropped, never inverted).
 """
 
 from __future__ import annotations
@@ -65,12 +74,47 @@ def _update(q, P, z, weights, markers, r_diag):
     return q_new, P_new, 0.5 * (info + info.T), used
 
 
+@njit(cache=True)
+def _update_second_order(q, P, z, weights, markers, r_diag):
+    """The second-order update of the module docstring (covariance form over the readings in use)."""
+    idx = np.flatnonzero((weights > 0.0) & np.isfinite(z))
+    used = idx.size
+    if used == 0:
+        return q.copy(), P.copy(), np.linalg.inv(P), 0
+    tr1 = P[0, 0] + P[1, 1]
+    tr2 = P[0, 0] * P[0, 0] + 2.0 * P[0, 1] * P[0, 1] + P[1, 1] * P[1, 1]
+    C = np.zeros((used, 3))
+    innovation = np.empty(used)
+    S = np.full((used, used), 2.0 * tr2)
+    for a in range(used):
+        i = idx[a]
+        dx, dy = q[0] - markers[i, 0], q[1] - markers[i, 1]
+        C[a, 0], C[a, 1] = 2.0 * dx, 2.0 * dy
+        innovation[a] = z[i] - (dx * dx + dy * dy) - tr1
+        S[a, a] += r_diag[i] / (weights[i] * weights[i])
+    PCt = P @ C.T
+    S += C @ PCt
+    K = PCt @ np.linalg.inv(S)
+    q_new = q + K @ innovation
+    q_new[2] = np.pi - np.mod(np.pi - q_new[2], 2.0 * np.pi)
+    P_new = P - K @ S @ K.T
+    P_new = 0.5 * (P_new + P_new.T)
+    info = np.linalg.inv(P_new)
+    return q_new, P_new, 0.5 * (info + info.T), used
+
+
+EKF_UPDATES = ("first_order", "second_order")
+
+
 def update(
-    state: EKFState, z: np.ndarray, weights: np.ndarray, markers: np.ndarray, r_diag: np.ndarray
+    state: EKFState, z: np.ndarray, weights: np.ndarray, markers: np.ndarray, r_diag: np.ndarray,
+    second_order: bool = False,
 ) -> EKFState:
-    """Measurement update with readings z (NaN where absent) and weights w (0 where absent)."""
-    q, P, info, used = _update(state.q, state.P, np.asarray(z, dtype=float), np.asarray(weights, dtype=float),
-                               markers, r_diag)
+    """Measurement update with readings z (NaN where absent) and weights w (0 where absent); first-order
+    (information form) or second-order (exact moments of the squared distances; module docstring)."""
+    kernel = _update_second_order if second_order else _update
+    q, P, info, used = kernel(state.q, state.P, np.asarray(z, dtype=float), np.asarray(weights, dtype=float),
+                              markers, r_diag)
     if used == 0:
         return state
     return EKFState(q, P, info)

@@ -112,7 +112,7 @@ def advance(
     if state.step_index % plant.measurement_every == 0:
         r = controller.reading_variance
         z, w = sense(state.q_true[:2], c.sensor.markers, r, c.sensor.d1, c.sensor.d2, rng)
-        ekf = update(ekf, z, w, c.sensor.markers, r)
+        ekf = update(ekf, z, w, c.sensor.markers, r, c.ekf_update == "second_order")
     state.ekf = ekf
     state.t = state.step_index * dt
     state.ctrl = ControllerState(state.ctrl.control_points, state.t % c.period, state.ctrl.usr_desired)
