@@ -296,7 +296,6 @@ def test_monitoring_heads_for_unvisited_tiles(side, axis, sign):
     assert not c.ended
     assert sign * c.u_h[axis] > 0.1
     assert abs(c.u_h[1 - axis]) < abs(c.u_h[axis])
-    assert o.target is not None and unvisited[o.target]
 
 
 def test_monitoring_ends_when_all_shown_tiles_are_visited():
@@ -374,46 +373,23 @@ def test_observation_build_from_scenario_displays():
         ob.t = 1.0  # frozen
 
 
-def test_monitoring_waits_for_the_robot_and_gives_up_waiting_when_it_went_past():
-    tiles = np.array([[-1.0, 0.0], [2.0, 2.0]])  # tile 0 is under the (unit-circle) path, on the left
-    visited = np.array([False, True])
-    params = replace(QUIET, wait_time=30.0, replan_period=0.3)
-    o = op(params, "monitoring")
-    # the robot runs round the frozen path at 0.5 rad/s from angle 0; the tile never turns visited
-    wait_starts = []
-    for k in range(1000):
-        o.act(mon_obs(k, visited, robot_angle=0.5 * k * DT, tiles=tiles))
-        if o.phase == "wait" and (not wait_starts or o._t_phase != wait_starts[-1]):
-            wait_starts.append(o._t_phase)
-    assert o.target == 0
-    assert wait_starts[0] == 0.0  # under the path already: hold still and wait from the first look
-    assert np.hypot(*o.act(mon_obs(1000, visited, robot_angle=5.0, tiles=tiles)).u_h) < 1e-9
-    # the robot passes angle π at t = 2π s; the person sees it (delay), gives up waiting at the next look
-    # and, nothing else being left, starts waiting for the next round
-    assert len(wait_starts) >= 2
-    assert math.pi / 0.5 < wait_starts[1] < math.pi / 0.5 + params.replan_period + 0.05
-
-
-def test_monitoring_drags_closed_loop_and_moves_on_when_the_robot_is_about_to_pass():
-    # two unvisited tiles off a frozen unit-circle path; the person drags towards the first one with the
-    # goal re-aimed on what they see (here the path does not follow: the goal stays centroid + offset)
-    tiles = np.array([[0.0, 1.5], [0.0, -1.5], [3.0, 3.0]])
+def test_monitoring_sweeps_the_stretch_ahead_over_unvisited_tiles():
+    # a frozen unit-circle path, the robot at angle 0 running anticlockwise; one unvisited tile 0.3 m
+    # outside the circle a quarter loop ahead (inside the attended stretch), one far away behind it
+    tiles = np.array([[0.0, 1.3], [0.0, -3.5], [3.0, 3.0]])
     visited = np.array([False, False, True])
-    params = replace(QUIET, replan_period=0.2)
+    params = replace(QUIET, replan_period=0.2, sweep_lead=0.1, sweep_window=0.3)
     o = op(params, "monitoring")
     for k in range(60):
         o.act(mon_obs(k, visited, robot_angle=0.0, tiles=tiles))
-    assert o.phase == "drag" and o.target in (0, 1)
-    near = UNIT_CIRCLE[np.argmin(np.linalg.norm(UNIT_CIRCLE - tiles[o.target], axis=1))]
-    np.testing.assert_allclose(o.goal, tiles[o.target] - near, atol=1e-12)
-    # two tiles under the path, one just ahead of the robot: the person waits for that one only until the
-    # robot is about to pass it, then already turns to the other
-    tiles = np.array([[math.cos(0.3), math.sin(0.3)], [math.cos(2.0), math.sin(2.0)], [3.0, 3.0]])
+    # the smallest shift that puts the stretch within hit_radius of the near tile: about 0.1 m up
+    assert o.covering == 1
+    shift = np.array(o.goal)
+    assert 0.05 <= shift[1] <= 0.3 + 1e-9 and abs(shift[0]) <= 0.3
+    # the same tile behind the robot (outside the stretch): no small shift reaches it, the stretch is dragged
+    tiles = np.array([[0.0, -1.3], [3.0, 3.0]])
     o = op(params, "monitoring")
-    targets = []
-    for k in range(120):
-        o.act(mon_obs(k, visited, robot_angle=0.0, tiles=tiles))
-        targets.append(o.target)
-    first = next(t for t in targets if t is not None)
-    assert first == 0 and targets[-1] == 1 and o.phase == "wait"
-    assert 0 in o._pending
+    for k in range(60):
+        o.act(mon_obs(k, np.array([False, True]), robot_angle=0.0, tiles=tiles))
+    assert o.covering == 0
+    assert o.goal[1] < -0.5  # the nearest stretch sample moved onto the tile

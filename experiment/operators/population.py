@@ -20,7 +20,7 @@ import numpy as np
 
 from experiment.operators.model import OperatorParams
 
-__all__ = ["PARAM_SPECS", "ParamSpec", "describe", "sample_operator_params", "sample_population"]
+__all__ = ["PARAM_SPECS", "ParamSpec", "describe", "format_spec", "sample_operator_params", "sample_population"]
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         1.0,
         4.0,
         "1/s",
-        "modelling choice: for an integrating (rate-controlled) plant the crossover model makes the "
+        "assumed: for an integrating (rate-controlled) plant the crossover model makes the "
         "human a gain K, crossover ω_c = K of a few rad/s (McRuer & Jex 1967); kept below π/(2·delay) "
         "so the delayed loop is stable",
     ),
@@ -94,7 +94,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.25,
         0.5,
         "m/s",
-        "modelling choice: the fastest rate a person chooses to command, up to the device limit",
+        "assumed: the fastest rate a person chooses to command, up to the device limit",
     ),
     "correction_time": ParamSpec(
         "lognormal",
@@ -103,7 +103,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.4,
         3.0,
         "s",
-        "modelling choice: time constant with which the delayed sight of the controlled point corrects "
+        "assumed: time constant with which the delayed sight of the controlled point corrects "
         "the efference-copy estimate of it (state estimation from a forward model and delayed feedback, "
         "Wolpert, Ghahramani & Jordan 1995; Smith-predictor hypothesis, Miall, Weir, Wolpert & Stein "
         "1993); kept above 2·delay/π, where the delayed correction loop is stable",
@@ -115,7 +115,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.003,
         0.04,
         "m/s",
-        "modelling choice: constant (signal-independent) part of the command noise, a few mm/s "
+        "assumed: constant (signal-independent) part of the command noise, a few mm/s "
         "(hand tremor and drift through the position→rate map)",
     ),
     "noise_sdn": ParamSpec(
@@ -126,7 +126,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.25,
         "1",
         "signal-dependent motor noise: SD proportional to the command (Harris & Wolpert 1998); a "
-        "coefficient of variation of the order of 5–20 % is a modelling choice in that spirit",
+        "coefficient of variation of the order of 5–20 % is assumed in that spirit",
     ),
     "noise_tau": ParamSpec(
         "uniform",
@@ -135,7 +135,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.1,
         0.4,
         "s",
-        "modelling choice: correlation time of the Ornstein–Uhlenbeck noise (smooth, not white)",
+        "assumed: correlation time of the Ornstein–Uhlenbeck noise (smooth, not white)",
     ),
     "compliance": ParamSpec(
         "loguniform",
@@ -155,8 +155,8 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.3,
         0.98,
         "1",
-        "modelling choice: long-run fraction of time the arrow is heeded (mean 0.75); the paper reports "
-        "users who found the guidance 'not useful' or 'distracting' (Sec. V-B)",
+        "assumed: long-run fraction of time the arrow is heeded (mean 0.75); the paper reports "
+        "users who found the guidance 'not useful' or 'distracting' (Sec. VI)",
     ),
     "attention_period": ParamSpec(
         "uniform",
@@ -165,7 +165,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         2.0,
         8.0,
         "s",
-        "modelling choice: mean duration of one heed-the-arrow + ignore-it cycle",
+        "assumed: mean duration of one heed-the-arrow + ignore-it cycle",
     ),
     "visual_gain": ParamSpec(
         "lognormal",
@@ -174,7 +174,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.2,
         1.5,
         "1",
-        "modelling choice: rate added per unit of displayed arrow while it is heeded",
+        "assumed: rate added per unit of displayed arrow while it is heeded",
     ),
     "overshoot": ParamSpec(
         "uniform",
@@ -183,7 +183,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.15,
         0.5,
         "m",
-        "modelling choice (#1): how far beyond the switch the controlled point is aimed, along the "
+        "assumed (#1): how far beyond the switch the controlled point is aimed, along the "
         "robot's approach line, so that the path crosses the switch",
     ),
     "lateral_sd": ParamSpec(
@@ -193,7 +193,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.03,
         0.15,
         "m",
-        "modelling choice (#1): SD (per axis) of the aim jitter around the switch centre on each new "
+        "assumed (#1): SD (per axis) of the aim jitter around the switch centre on each new "
         "pass — the line varies from pass to pass (the paper's users 'had to perform multiple passes', "
         "Sec. V)",
     ),
@@ -206,26 +206,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         "s",
         "intermittent re-planning of the goal (#2): the psychological refractory period and the "
         "intermittency of human control are ≈ 0.2–0.5 s (Craik 1947; Loram, Gollee, Lakie & "
-        "Gawthrop 2011); modelling choice",
-    ),
-    "wait_time": ParamSpec(
-        "uniform",
-        10.0,
-        30.0,
-        10.0,
-        30.0,
-        "s",
-        "modelling choice (#2): the longest a person waits for the robot to reach a tile the path "
-        "already covers (of the order of one loop period T, a protocol parameter)",
-    ),
-    "cluster_scale": ParamSpec(
-        "uniform",
-        0.4,
-        1.0,
-        0.4,
-        1.0,
-        "m",
-        "modelling choice (#2): radius within which unvisited tiles count as one cluster",
+        "Gawthrop 2011); the value assumed",
     ),
     "patience": ParamSpec(
         "lognormal",
@@ -234,7 +215,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         8.0,
         60.0,
         "s",
-        "modelling choice (#2): time without a new tile shown visited after which the person gives up "
+        "assumed (#2): time without a new tile shown visited after which the person gives up "
         "on the last few tiles and ends the trial",
     ),
     "give_up_count": ParamSpec(
@@ -244,7 +225,32 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         1,
         4,
         "tiles",
-        "modelling choice (#2): 'nearly all' — at most this many tiles left when giving up",
+        "assumed (#2): 'nearly all' — at most this many tiles left when giving up",
+    ),
+    "guidance_uptake": ParamSpec(
+        "beta",
+        2.0,
+        2.0,
+        0.0,
+        1.0,
+        "1",
+        "assumed: share of the motion the guidance (arrow heeded, force on the hand) causes that the person "
+        "lets stand rather than steering back to their own aim — 0 resists it all, 1 goes with it; a broad "
+        "Beta(2, 2) (mean 0.5) because the paper reports both kinds of users: some 'appreciated the "
+        "capability of the visual arrow in providing the guiding information without forcing/pushing their "
+        "motion', others the force 'gently pushing them toward the right direction, without the need of "
+        "additional thinking' (Sec. VI); no figure for the split is given",
+    ),
+    "sweep_window": ParamSpec(
+        "uniform",
+        0.2,
+        0.5,
+        0.2,
+        0.5,
+        "1",
+        "assumed (#2): the fraction of the loop ahead of the robot that the person places over unvisited "
+        "tiles — 'they tended to position only a small part of the robot path on areas of interest (e.g., "
+        "unvisited tiles)' (Sec. VI); 'small part' read as a fifth to a half of the loop",
     ),
 }
 
@@ -281,19 +287,21 @@ def sample_population(n: int, seed: int | np.random.SeedSequence | None = 0, **o
     return [sample_operator_params(np.random.default_rng(child), **overrides) for child in ss.spawn(n)]
 
 
+def format_spec(name: str, s: ParamSpec) -> str:
+    """One line of a distribution table: name, distribution, bounds, unit, source."""
+    if s.dist == "normal":
+        d = f"normal(mean {s.a:g}, sd {s.b:g})"
+    elif s.dist == "lognormal":
+        d = f"lognormal(median {s.a:g}, σ_log {s.b:g})"
+    elif s.dist == "beta":
+        d = f"beta({s.a:g}, {s.b:g})"
+    elif s.dist == "integer":
+        d = f"integer uniform {int(s.a)}..{int(s.b)}"
+    else:
+        d = f"{s.dist}({s.a:.4g}, {s.b:.4g})"
+    return f"{name:18s} {d:38s} in [{s.lo:.4g}, {s.hi:.4g}] {s.unit:6s} — {s.source}"
+
+
 def describe() -> str:
     """The distribution table as plain text (for docs and ``--help`` output)."""
-    lines = []
-    for name, s in PARAM_SPECS.items():
-        if s.dist == "normal":
-            d = f"normal(mean {s.a:g}, sd {s.b:g})"
-        elif s.dist == "lognormal":
-            d = f"lognormal(median {s.a:g}, σ_log {s.b:g})"
-        elif s.dist == "beta":
-            d = f"beta({s.a:g}, {s.b:g})"
-        elif s.dist == "integer":
-            d = f"integer uniform {int(s.a)}..{int(s.b)}"
-        else:
-            d = f"{s.dist}({s.a:.4g}, {s.b:.4g})"
-        lines.append(f"{name:18s} {d:38s} in [{s.lo:.4g}, {s.hi:.4g}] {s.unit:6s} — {s.source}")
-    return "\n".join(lines)
+    return "\n".join(format_spec(name, s) for name, s in PARAM_SPECS.items())

@@ -1,0 +1,96 @@
+"""The #2 (monitoring) strategy of a simulated participant, as pure functions of what the screen shows.
+
+The paper's participants "tended to position only a small part of the robot path on areas of interest
+(e.g., unvisited tiles)", because of "their difficulty in understanding how the path will change when
+moving the centroid" (Cognetti et al. 2020, Sec. VI). The model of that, at every look:
+
+1. the part of the path the person attends to: the stretch the estimated robot will drive next, from
+   ``lead`` to ``lead + window`` of the loop ahead of it (:func:`ahead_fraction`; ``window`` is a trait —
+   a small part of the loop);
+2. the person's prediction of how the path moves when the centroid moves: rigidly, with it (the
+   simplest mental model, and wrong where the controller reshapes the loop — which is what the paper's
+   participants struggled with);
+3. the shift of the centroid, among small ones (:func:`shift_grid`), that puts that stretch over the
+   most tiles *not yet shown visited*, less ``shift_cost`` tiles per metre moved (:func:`best_shift`);
+4. when no small shift reaches an unvisited tile, drag the attended stretch onto the nearest one
+   (:func:`nearest_drag`).
+
+The goal is then the centroid plus that shift, re-aimed at every look on what is seen then (the loop is
+not rigid, so a one-shot plan would miss). Nothing here sees the real robot, the condition or λ.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["ahead_fraction", "best_shift", "nearest_drag", "robot_on_path", "shift_grid"]
+
+
+def shift_grid(radius: float, step: float) -> np.ndarray:
+    """The centroid shifts a person considers: a square grid of ``step`` within ``radius`` (S, 2), (0, 0)
+    first (so a tie keeps the path where it is)."""
+    if not (radius > 0 and step > 0):
+        raise ValueError(f"shift grid: expected radius > 0 and step > 0, got {radius!r}, {step!r}")
+    n = int(math.floor(radius / step + 1e-9))
+    g = step * np.arange(-n, n + 1)
+    xx, yy = np.meshgrid(g, g)
+    pts = np.column_stack([xx.ravel(), yy.ravel()])
+    pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= radius + 1e-9]
+    order = np.argsort(np.hypot(pts[:, 0], pts[:, 1]), kind="stable")
+    return pts[order]
+
+
+def robot_on_path(path: np.ndarray, est: np.ndarray) -> tuple[int, bool]:
+    """Index of the path sample nearest the estimated robot, and whether the samples run the way it heads."""
+    m = path.shape[0]
+    rx, ry, th = float(est[0]), float(est[1]), float(est[2])
+    er = path - (rx, ry)
+    i_r = int(np.argmin(er[:, 0] * er[:, 0] + er[:, 1] * er[:, 1]))
+    tan = path[(i_r + 1) % m] - path[i_r - 1]
+    return i_r, bool(tan[0] * math.cos(th) + tan[1] * math.sin(th) >= 0.0)
+
+
+def ahead_fraction(path: np.ndarray, est: np.ndarray) -> np.ndarray:
+    """For each path sample (M,), the fraction of the loop the estimated robot drives before it, in [0, 1)."""
+    m = path.shape[0]
+    i_r, forward = robot_on_path(path, est)
+    k = np.arange(m)
+    return ((k - i_r) % m if forward else (i_r - k) % m) / m
+
+
+def best_shift(stretch: np.ndarray, tiles: np.ndarray, shifts: np.ndarray, hit_radius: float,
+               shift_cost: float) -> tuple[np.ndarray, int]:
+    """The shift (2,) of ``shifts`` that puts the most of ``tiles`` (K, 2) within ``hit_radius`` of the
+    rigidly shifted ``stretch`` (W, 2), less ``shift_cost`` per metre of shift, and how many tiles it
+    covers (0: none is in reach; the zero shift is returned).
+
+    Only the tiles within reach (max shift + hit radius of the stretch) are scored, so the cost is
+    S × (tiles in reach) × W distances.
+    """
+    if stretch.shape[0] == 0 or tiles.shape[0] == 0:
+        return np.zeros(2), 0
+    reach = float(np.hypot(shifts[:, 0], shifts[:, 1]).max()) + hit_radius
+    d0 = tiles[:, None, :] - stretch[None, :, :]
+    near = (d0[..., 0] ** 2 + d0[..., 1] ** 2).min(axis=1) <= reach * reach
+    if not near.any():
+        return np.zeros(2), 0
+    rel = d0[near]  # (Kn, W, 2): tile − stretch sample; shifted by s the gap is rel − s
+    gx = rel[None, :, :, 0] - shifts[:, None, None, 0]
+    gy = rel[None, :, :, 1] - shifts[:, None, None, 1]
+    covered = (gx * gx + gy * gy).min(axis=2) <= hit_radius * hit_radius  # (S, Kn)
+    count = covered.sum(axis=1)
+    score = count - shift_cost * np.hypot(shifts[:, 0], shifts[:, 1])
+    k = int(np.argmax(score))
+    if count[k] == 0:
+        return np.zeros(2), 0
+    return shifts[k].astype(float), int(count[k])
+
+
+def nearest_drag(stretch: np.ndarray, tiles: np.ndarray) -> np.ndarray:
+    """The shift (2,) that moves the stretch sample nearest to any of ``tiles`` onto that tile."""
+    d = tiles[:, None, :] - stretch[None, :, :]
+    d2 = d[..., 0] ** 2 + d[..., 1] ** 2
+    a, b = np.unravel_index(int(np.argmin(d2)), d2.shape)
+    return (tiles[a] - stretch[b]).astype(float)
