@@ -64,7 +64,7 @@ class ControllerConfig:
     ``measurement_variance_rate``, ``ekf_update``); the shipped protocols set the corrected values.
     """
 
-    sensor: SensorModel = field(default_factory=SensorModel.paper)
+    sensor: SensorModel = field(default_factory=SensorModel.paper)  # markers, R per reading, D1, D2 (eq. 7)
     n_control: int = 12  # N, control points of the closed spline (eq. 3)
     period: float = 20.0  # T, s per loop
     n_samples: int = 64  # M, quadrature samples per loop
