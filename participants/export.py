@@ -171,24 +171,25 @@ def export_tables(
     out_dir = Path(out_dir)
     registry = Registry(data_dir, read_only=True)
     _check_out_dir(out_dir, force)
-    written: dict[str, Path] = {}
-
+    tables: dict[str, pd.DataFrame] = {}
     trials = trials_frame(registry)
     if trial_metrics is not None:
         trials, unmatched = _join_metrics(trials, trial_metrics, data_dir)
         if len(unmatched):
-            written["unmatched_metrics"] = out_dir / "unmatched_metrics.csv"
-            unmatched.to_csv(written["unmatched_metrics"], index=False)
-    written["trials"] = out_dir / "trials.csv"
-    trials.to_csv(written["trials"], index=False)
-    written["questionnaire"] = out_dir / "questionnaire.csv"
-    questionnaire_frame(registry).to_csv(written["questionnaire"], index=False)
+            tables["unmatched_metrics"] = unmatched
+    tables["trials"] = trials
+    tables["questionnaire"] = questionnaire_frame(registry)
     people = registry.participants()
-    written["participants"] = out_dir / "participants.csv"
-    participants_frame(registry, people).to_csv(written["participants"], index=False)
+    tables["participants"] = participants_frame(registry, people)
     if with_demographics:
-        written["demographics"] = out_dir / "demographics.csv"
-        demographics_frame(people).to_csv(written["demographics"], index=False)
+        tables["demographics"] = demographics_frame(people)
+    written: dict[str, Path] = {}
+    for name, table in tables.items():
+        written[name] = out_dir / f"{name}.csv"
+        try:
+            table.to_csv(written[name], index=False)
+        except OSError as exc:
+            raise ParticipantsError(f"cannot write {written[name]}: {exc.strerror or exc}") from None
     return written
 
 

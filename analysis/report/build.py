@@ -108,7 +108,10 @@ def build_report(
         refuse_existing_report(Path(out_dir) if out_dir is not None else study.data_dir / "report")
     out = report_folder(study.data_dir, out_dir)
     results = analyse_study(study)
-    figs = draw_figures(study, results, out) if draw else None
+    try:
+        figs = draw_figures(study, results, out) if draw else None
+    except OSError as exc:  # an unwritable folder, a full disk
+        raise AnalysisError(f"cannot write the figures into {out}: {exc.strerror or exc}") from exc
     paths = write_report(out, study, results, figs)
     return _result(paths, study, results, figs, seconds=time.perf_counter() - t0)
 
@@ -157,9 +160,13 @@ def write_report(out: Path, study: Study, results: StudyResults, figs: StudyFigu
         "problems": out / "problems.csv",
         "tex": out / "results.tex",
     }
-    study.trials.to_csv(paths["trials"], index=False)
-    _questionnaire_table(study).to_csv(paths["questionnaire"], index=False)
-    problems_table(study.table.problems).to_csv(paths["problems"], index=False)
+    tables = {"trials": study.trials, "questionnaire": _questionnaire_table(study),
+              "problems": problems_table(study.table.problems)}
+    for kind, table in tables.items():
+        try:
+            table.to_csv(paths[kind], index=False)
+        except OSError as exc:
+            raise AnalysisError(f"cannot write {paths[kind]}: {exc.strerror or exc}") from exc
     _write(paths["json"], json.dumps(results.document, indent=2, ensure_ascii=False, allow_nan=False) + "\n")
     _write(paths["tex"], render_tex(study, results))
     _write(paths["html"], render_page(page_text(study, results, figs)))

@@ -377,11 +377,13 @@ def write_gif(source: Path | str | TrialLog, out: Path | str, *, frames: int = 1
     from experiment.replay.gif import render_gif
 
     log = source if isinstance(source, TrialLog) else load_trial(source)
+    out = Path(out)
+    if out.suffix.lower() != ".gif":
+        raise UserError(f"--gif {out}: the animation is a GIF file: give a name ending in .gif")
     data = player_data(log, max_frames=4000)
     if not data["frames"]["t"]:
         raise UserError(f"{log.path}: no per-step messages to animate")
     n = max(1, min(int(frames), GIF_MAX_FRAMES, len(data["frames"]["t"])))
-    out = Path(out)
     try:
         render_gif(data, out, frames=n, fps=fps, real=real, dpi=dpi, trail_s=TRAIL_S)
     except OSError as e:

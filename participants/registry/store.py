@@ -17,6 +17,7 @@ import contextlib
 import json
 import sqlite3
 from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -506,6 +507,10 @@ def _checked_demographics(
             raise ParticipantsError("gender is longer than 40 characters")
     if consent_time is not None:
         consent_time = normalize_time(consent_time, "consent time")
+        if datetime.fromisoformat(consent_time) > datetime.now(UTC) + timedelta(hours=1):  # an hour of clock skew
+            raise ParticipantsError(
+                f"consent time {consent_time} is in the future (now is {now_iso()}): give the time consent was given"
+            )
     return {
         "age": age,
         "gender": gender,
