@@ -8,8 +8,9 @@ trial. Only the latest complete attempt of each participant × scenario × condi
 everything that is not analysed is named in :attr:`TrialTable.problems` with the reason: ``.partial``
 files (aborted attempts), salvaged (killed / truncated / damaged) files, unreadable files, counterfactual
 re-runs, superseded attempts, attempts the registry records as not complete, withdrawn participants, files
-whose metadata disagrees with their place in the data folder or names a scenario, condition or log format
-navstudy does not know, and files with an impossible metric (infinite, or negative where it cannot be).
+whose metadata disagrees with their place in the data folder, with its own protocol hash, or names a
+scenario, condition or log format navstudy does not know, and files with an impossible metric (infinite,
+or negative where it cannot be).
 A data folder without a registry is analysed as found, with that caveat in the problems.
 
 The metrics and their definitions are those of :mod:`experiment.log.metrics` (one definition for the
@@ -18,6 +19,7 @@ analysis, ``navstudy inspect`` and replay).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import time
@@ -351,6 +353,10 @@ def _untrustworthy(row: dict[str, Any], ident: dict[str, Any], res: dict) -> Tri
     ]
     if mismatch:
         return refuse("metadata", "; ".join(mismatch) + " (a file moved or renamed by hand? neither can be trusted)")
+    sha = md.get("protocol_sha256")
+    if sha and hashlib.sha256(md.get("protocol_toml", "").encode("utf-8")).hexdigest() != sha:
+        return refuse("metadata", "the logged protocol does not match its logged SHA-256 (the file's "
+                                  f"{lf.METADATA_NAME} record, which has no CRC, is damaged)")
     version = md.get("format_version")
     if version is not None and version != lf.FORMAT_VERSION:
         return refuse("metadata", f"log format {version!r}, this navstudy reads format {lf.FORMAT_VERSION!r} "

@@ -8,6 +8,7 @@ present, else what :func:`experiment.replay.verify.trial_metrics` can recompute 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -47,6 +48,10 @@ def inspect_trial(source: Path | str | TrialLog) -> dict:
     log = source if isinstance(source, TrialLog) else load_trial(source)
     md = log.metadata
     notes = list(log.notes)
+    sha = md.get("protocol_sha256", "")
+    if sha and hashlib.sha256(md.get("protocol_toml", "").encode("utf-8")).hexdigest() != sha:
+        notes.insert(0, f"the logged protocol_toml does not match the logged protocol_sha256: the {lf.METADATA_NAME} "
+                        "record (which has no CRC) is damaged")
     try:
         metrics, where = trial_metrics(log)
     except SHAPE_ERRORS as exc:  # a log whose messages do not have their schemas' shape: say so, go on
