@@ -26,7 +26,8 @@ refused unless ``replace`` (``navstudy report --force``): nothing is overwritten
                       its first line — and the first thing on the page — is :data:`SIMULATED_NOTICE`
                       when any participant is simulated
 ``results.json``      ``{"simulated", "scenarios": {scenario: {metric: report_dict | {"error": …}}},
-                      "preferences": {scenario: {condition: count}}, …}``
+                      "preferences": {scenario: {condition: count}}, "against_the_paper": [the paper's
+                      seven tests beside this study's (:mod:`analysis.report.paper`)], …}``
 ``trials.csv``        the trials table (one row per analysed trial)
 ``questionnaire.csv`` participant, scenario, condition, rating, simulated
 ``problems.csv``      the files not analysed (or analysed with a caveat) and why
@@ -47,6 +48,7 @@ from analysis.errors import AnalysisError
 from analysis.report.latex import render_tex
 from analysis.report.measures import SIMULATED_NOTICE, SUBJECT
 from analysis.report.page import render_page
+from analysis.report.paper import compare
 from analysis.report.results import Headline, Study, StudyResults, analyse_study, read_study
 from analysis.report.study_figures import StudyFigures, draw_figures
 from analysis.report.text import page_text
@@ -108,6 +110,7 @@ def build_report(
         refuse_existing_report(Path(out_dir) if out_dir is not None else study.data_dir / "report")
     out = report_folder(study.data_dir, out_dir)
     results = analyse_study(study)
+    results.document["against_the_paper"] = [c.to_dict() for c in compare(results.document["scenarios"])]
     try:
         figs = draw_figures(study, results, out) if draw else None
     except OSError as exc:  # an unwritable folder, a full disk

@@ -11,6 +11,7 @@ import pandas as pd
 
 from analysis.report import figures
 from analysis.report.measures import ALPHA, SECONDARY, SIMULATED_NOTICE, SUBJECT, WITHIN, metric_title, scenario_title
+from analysis.report.paper import Comparison, compare
 from analysis.report.results import Headline, MetricResult, Study, StudyResults
 from analysis.report.study_figures import RepresentativeFigure, StudyFigures
 from analysis.report.trial_table import condition_order
@@ -128,6 +129,7 @@ class PageText:
     read_seconds: str
     alpha: float
     headlines: Table
+    against: Table  # the paper's seven tests beside this study's
     scenarios: list[ScenarioText]
     preferences: Image | None
     notes: NotesText
@@ -156,6 +158,7 @@ def page_text(study: Study, results: StudyResults, figs: StudyFigures | None) ->
         read_seconds=f"{table_.seconds:.1f}",
         alpha=ALPHA,
         headlines=headlines_table(results.headlines),
+        against=against_table(compare(results.document["scenarios"])),
         scenarios=[scenario_text(study, s, results.metrics[s], figs) for s in study.scenarios],
         preferences=None if prefs is None else image(prefs, prefs_alt),
         notes=notes_text(study, results),
@@ -166,6 +169,23 @@ def headlines_table(headlines: list[Headline]) -> Table:
     return table(
         ["scenario", "measure", "result"],
         [[scenario_title(h.scenario), f"{metric_title(h.metric)} ({h.metric})", h.line] for h in headlines],
+    )
+
+
+def against_table(comparisons: list[Comparison]) -> Table:
+    """"Against the paper": each of the paper's tests, its published result and this study's."""
+    return table(
+        ["test", "paper (Sec. V)", "this study", "differences the paper states (✓ same sign here)", "verdict"],
+        [
+            [
+                f"{scenario_title(c.test.scenario)}: {metric_title(c.test.metric)}",
+                c.test.text(),
+                c.study_text(),
+                c.direction_text() if c.test.direction else f"none (n.s.); here {c.direction_text()}",
+                c.verdict,
+            ]
+            for c in comparisons
+        ],
     )
 
 
