@@ -358,7 +358,10 @@ def cmd_questionnaire(args: argparse.Namespace) -> int:
     if args.from_csv is not None:
         found = read_csv_answers(args.from_csv, study, args.pseudonym)
         for who in found:  # check everyone before storing anything
-            p = reg.get(who)
+            try:
+                p = reg.get(who)
+            except ParticipantsError as exc:
+                raise ParticipantsError(f"{args.from_csv}: {exc}") from None
             if p.withdrawn:
                 raise ParticipantsError(f"{who} withdrew on {p.withdrawn_at}; no questionnaire is recorded")
             if reg.questionnaire(who) is not None and not args.replace:
