@@ -96,8 +96,10 @@ def validation_trial(task: ValidationTrial) -> dict:
     return {"outcome": outcome, "experience": device.experience().to_dict()}
 
 
-def population_tasks(seed: int, n: int, protocols: dict[str, str], build: str) -> list[tuple[str, str, str, Any]]:
-    """``(pseudonym, scenario, condition, task)`` for every trial of one population."""
+def population_tasks(seed: int, n: int, protocols: dict[str, str], build: str,
+                     overrides: dict[str, Any] | None = None) -> list[tuple[str, str, str, Any]]:
+    """``(pseudonym, scenario, condition, task)`` for every trial of one population (``overrides`` fix operator
+    parameters for everyone, e.g. for a sensitivity run; the other draws do not change)."""
     from experiment.app.demo import person_seed
     from experiment.operators.population import sample_operator_params
     from participants.counterbalance import trial_seed
@@ -105,7 +107,7 @@ def population_tasks(seed: int, n: int, protocols: dict[str, str], build: str) -
     out = []
     for i in range(1, n + 1):
         who = f"SIM{i:04d}"
-        params = sample_operator_params(person_seed(seed, who))
+        params = sample_operator_params(person_seed(seed, who), **(overrides or {}))
         for scenario, text in protocols.items():
             for condition in CONDITIONS:
                 s = trial_seed(seed, who, scenario, condition, 1)
@@ -113,8 +115,9 @@ def population_tasks(seed: int, n: int, protocols: dict[str, str], build: str) -
     return out
 
 
-def population_tables(seed: int, tasks: list, results: list[dict]) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The trials (outcome + experience) and the ratings of one population."""
+def population_tables(seed: int, tasks: list, results: list[dict],
+                      rater_overrides: dict[str, float] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The trials (outcome + experience) and the ratings of one population (``rater_overrides`` fix attitudes)."""
     from experiment.app.demo import person_seed
     from experiment.operators.experience import Experience
     from experiment.operators.ratings import rate_session, rater_seed, sample_rater_params
@@ -128,7 +131,7 @@ def population_tables(seed: int, tasks: list, results: list[dict]) -> tuple[pd.D
         lived.setdefault(who, {}).setdefault(scenario, {})[condition] = e
     ratings = []
     for who, per in lived.items():
-        rater = sample_rater_params(rater_seed(person_seed(seed, who)))
+        rater = sample_rater_params(rater_seed(person_seed(seed, who)), **(rater_overrides or {}))
         answers, preferred = rate_session(per, rater, np.random.default_rng(derive_seed("ratings", seed, who)))
         for scenario, by_condition in answers.items():
             ratings += [{SUBJECT: who, "scenario": scenario, WITHIN: c, "rating": int(v),
@@ -150,8 +153,10 @@ def population_results(trials: pd.DataFrame, ratings: pd.DataFrame) -> dict[str,
     return out
 
 
-def run_validation(engine: Any, seeds: list[int], n: int, log=print) -> dict:
-    """Every population: its trials (engine, cached), ratings, tests and the comparison with the paper."""
+def run_validation(engine: Any, seeds: list[int], n: int, log=print, *, operator: dict[str, Any] | None = None,
+                   rater: dict[str, float] | None = None) -> dict:
+    """Every population: its trials (engine, cached), ratings, tests and the comparison with the paper.
+    ``operator`` / ``rater``: parameters fixed for everyone (sensitivity runs)."""
     from analysis.report.paper import compare
     from experiment import build_id
     from experiment.app.engine import Job
@@ -162,10 +167,10 @@ def run_validation(engine: Any, seeds: list[int], n: int, log=print) -> dict:
     populations = []
     for seed in seeds:
         t0 = time.perf_counter()
-        tasks = population_tasks(seed, n, protocols, build)
+        tasks = population_tasks(seed, n, protocols, build, operator)
         jobs = [Job(t.key(), validation_trial, (t,), f"seed {seed}: {w} {s} {c}") for w, s, c, t in tasks]
         results = engine.run(KIND, jobs, desc=f"seed {seed}: trials")
-        trials, ratings = population_tables(seed, tasks, results)
+        trials, ratings = population_tables(seed, tasks, results, rater)
         reports = population_results(trials, ratings)
         comparisons = compare(reports)
         populations.append({"seed": seed, "trials": trials.assign(seed=seed), "ratings": ratings.assign(seed=seed),
