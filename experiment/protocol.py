@@ -374,6 +374,46 @@ def scenario_kind(name: str) -> str:
     return "unknown" if found is None else found.kind
 
 
+AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+OMEGA6_SAFE_FORCE_N = 6.0
+"""The default safe limit for the Omega.6: half its 12 N continuous force. A participant holds the
+handle lightly and is not braced for a push; the study's feedback saturates at 5 N (``[feedback]
+force_max``), so 6 N never changes the intended force and only bounds what a fault could render."""
+
+
+class DeviceConfig(_Section):
+    """``[device]``: how a live handle maps to u_h of eq. (10) and f_usr of eq. (5) to a force (every key
+    optional; the defaults are the paper's Omega.6). The mapping itself: :mod:`experiment.devices.mapping`."""
+
+    centre_m: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="handle position (device frame, m) at which u_h = 0")
+    dead_band_m: float = Field(0.004, ge=0.0, le=0.05, description="radius around the centre with u_h = 0, m")
+    gain_per_s: float = Field(6.0, gt=0.0, description="rate per displacement beyond the dead band, (m/s)/m")
+    max_rate_m_s: float = Field(0.5, gt=0.0, description="largest |u_h|, m/s")
+    axes: tuple[str, str] = Field(
+        ("+y", "-x"), description="the device axis (with sign) that drives world x, and world y")
+    end_button: int = Field(0, ge=-1, le=15, description="button that ends a trial of scenario #2 (-1: none)")
+    force_limit_n: float = Field(
+        OMEGA6_SAFE_FORCE_N, gt=0.0, le=12.0, description="safe force limit, N (the driver's own is never exceeded)")
+    ramp_in_s: float = Field(1.0, ge=0.0, le=10.0, description="force ramp-in at the start of a trial, s")
+    ramp_out_s: float = Field(0.5, ge=0.0, le=10.0, description="force ramp-out at the end of a trial, s")
+    stall_timeout_ms: float = Field(
+        80.0, gt=0.0, le=90.0, description="no command from the control loop for this long: force zeroed (stall)")
+    silence_timeout_ms: float = Field(
+        80.0, gt=0.0, le=90.0, description="nothing from the device for this long: force zeroed (device fault)")
+
+    @field_validator("axes")
+    @classmethod
+    def _axes(cls, v: tuple[str, str]) -> tuple[str, str]:
+        for a in v:
+            if a not in AXES:
+                raise ValueError(f"each axis must be one of {', '.join(AXES)}, got {a!r}")
+        if v[0][1] == v[1][1]:
+            raise ValueError(f"world x and world y need two different device axes, got {list(v)}")
+        return v
+
+
 # -------------------------------------------------------------------------------------- the whole file
 
 
@@ -396,6 +436,7 @@ class ProtocolConfig(_Section):
     power_grid: PowerGridConfig = Field(default_factory=PowerGridConfig, description="scenario #1's layout")
     infrastructure_monitoring: MonitoringConfig = Field(default_factory=MonitoringConfig,
                                                         description="scenario #2's layout")
+    device: DeviceConfig = Field(default_factory=DeviceConfig, description="a live handle's mapping and limits")
 
     @model_validator(mode="after")
     def _consistent(self) -> ProtocolConfig:
@@ -476,6 +517,10 @@ class Protocol:
     @property
     def recording(self) -> RecordingConfig:
         return self.config.recording
+
+    @property
+    def device(self) -> DeviceConfig:
+        return self.config.device
 
     @property
     def dt(self) -> float:

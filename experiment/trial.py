@@ -44,8 +44,9 @@ from experiment.log import format as lf
 from experiment.log.writer import TrialWriter
 from experiment.operators.model import Observation
 from experiment.protocol import Protocol
+from experiment.world.configure import controller_config, plant_config
 from experiment.world.plant import advance, initial_state
-from experiment.world.scenarios import MonitoringState, PowerGridState
+from experiment.world.scenarios import PowerGridState, make_state
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,7 @@ def _scene(t_ns, protocol, scenario_state, ctrl, state, usr, arrow, full: bool) 
     ents = []
     if full:
         ents.append(lf.scene_entity(t_ns, "markers", spheres=[
-            lf.sphere(x, y, 0.12, lf.color(0, 0, 0)) for x, y in protocol.controller.sensor.markers]))
+            lf.sphere(x, y, 0.12, lf.color(0, 0, 0)) for x, y in ctrl.config.sensor.markers]))
     if isinstance(scenario_state, PowerGridState):
         disp = scenario_state.display()
         cubes = []
@@ -128,6 +129,7 @@ class _Tally:
     """The running sums behind the outcome's metrics."""
 
     lam: np.ndarray
+    lam_start: float = float("nan")  # λ_min(P⁻¹) of the prior: the outcome's value when no step was taken
     err_sum: float = 0.0
     effort: float = 0.0
     path_len: float = 0.0
@@ -143,7 +145,6 @@ class _Tally:
 def _outcome(protocol: Protocol, condition: Condition, scen, k: int, dt: float, tally: _Tally, ended_by: str,
              completion: float | None) -> dict:
     """The /trial/outcome payload (call after ``scen.finish()``)."""
-    summary = scen.summary()
     ct = protocol.time_limit if completion is None else float(completion)
     outcome = {
         "scenario": protocol.scenario,
@@ -154,17 +155,12 @@ def _outcome(protocol: Protocol, condition: Condition, scen, k: int, dt: float, 
         "time_limit_s": protocol.time_limit,
         "completion_time_normalized": min(ct / protocol.time_limit, 1.0),
         "duration_s": k * dt,
-        "lambda_min_info_mean": float(tally.lam[:k].mean()) if k else float("nan"),
+        "lambda_min_info_mean": float(tally.lam[:k].mean()) if k else tally.lam_start,
         "estimation_error_mean_m": tally.err_sum / max(k, 1),
         "path_length_m": tally.path_len,
         "operator_effort": tally.effort,
     }
-    if isinstance(scen, PowerGridState):
-        outcome["switches_activated"] = int(summary["switches_activated"])
-        outcome["estimated_passes_without_activation"] = int(summary["estimated_passes_without_activation"])
-    else:
-        for key in ("tiles_real", "tiles_estimated", "tile_difference"):
-            outcome[key] = int(summary[key])
+    outcome.update(scen.outcome())
     return outcome
 
 
@@ -258,12 +254,12 @@ def _run_trial(
 ) -> TrialResult:
     """:func:`run_trial` without the guarantee that the device is closed."""
     condition = get_condition(condition) if isinstance(condition, str) else condition
-    ctrl = Controller(protocol.controller)
-    plant = protocol.plant
+    ctrl = Controller(controller_config(protocol))
+    plant = plant_config(protocol)
     dt = plant.dt
     rng = np.random.default_rng(int(seed))
     state = initial_state(ctrl, plant)
-    scen = PowerGridState(protocol.task) if protocol.scenario == "power_grid" else MonitoringState(protocol.task)
+    scen = make_state(protocol)
     n_max = int(round(protocol.time_limit / dt))
     path_every = max(1, int(round(1.0 / (protocol.recording.path_hz * dt))))
     scene_every = max(1, int(round(1.0 / (protocol.recording.scene_hz * dt))))
@@ -281,7 +277,7 @@ def _run_trial(
             counterfactual_of=info.counterfactual_of,
         )
         writer = TrialWriter(Path(out), md, fsync=fsync)
-    tally = _Tally(np.empty(n_max))
+    tally = _Tally(np.empty(n_max), lambda_min_information(state.ekf.P))
     ended_by = "time_limit"
     completion = None
     live = LiveLoop(dt, device, prompt=pause_prompt) if device.paced else None
@@ -332,10 +328,10 @@ def _run_trial(
                         writer.write(lf.TOPIC_LIVE_TIMING, t_ns, live.report())
                 if progress is not None and k % 200 == 0:
                     progress(state.t, protocol.time_limit)
-                if isinstance(scen, PowerGridState) and scen.completed:
+                if scen.completed:
                     ended_by, completion = "completed", scen.completion_time
                     break
-                if cmd.ended and isinstance(scen, MonitoringState):
+                if cmd.ended and scen.operator_may_end:
                     scen.end(state.t)
                     ended_by, completion = "operator", state.t
                     if writer is not None:

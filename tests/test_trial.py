@@ -175,3 +175,32 @@ def test_a_device_sending_nonsense_stops_the_trial_with_a_clear_message_and_keep
         run_trial(proto, "N", 1, dev, out=tmp_path / "t.mcap")
     kept = salvage(tmp_path / "t.mcap.partial")
     assert len(kept.messages[lf.TOPIC_OPERATOR_COMMAND]) == 20
+
+
+class _FaultsAtOnce:
+    """A device that fails on its first read (a handle unplugged before the trial's first step)."""
+
+    name, paced = "faulty", False
+
+    def read(self, obs):
+        from experiment.devices.base import DeviceFaultError
+
+        raise DeviceFaultError("device 'faulty' could not be read: unplugged")
+
+    def render_force(self, force):
+        pass
+
+    def close(self):
+        pass
+
+
+def test_a_fault_before_the_first_step_keeps_a_marked_file_with_finite_metrics(tmp_path: Path):
+    from experiment.devices.base import DeviceFaultError
+
+    out = tmp_path / "fault.mcap"
+    with pytest.raises(DeviceFaultError, match="unplugged"):
+        run_trial(short("power_grid", 2.0), "CG-H", 1, _FaultsAtOnce(), out=out, fsync=False)
+    log = read_trial(out.with_name(out.name + ".partial"))
+    outcome = log.payloads(lf.TOPIC_OUTCOME)[-1]
+    assert outcome["ended_by"] == "device_fault" and outcome["duration_s"] == 0.0
+    assert np.isfinite(outcome["lambda_min_info_mean"]) and outcome["lambda_min_info_mean"] > 0

@@ -25,6 +25,7 @@ import numpy as np
 from experiment.control.conditions import CONDITIONS
 from experiment.control.controller import Controller
 from experiment.protocol import load_protocol
+from experiment.world.configure import controller_config, plant_config
 from experiment.world.plant import advance, initial_state
 
 
@@ -63,8 +64,8 @@ def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: 
     from experiment.trial import run_trial
 
     protocol = load_protocol("power_grid")
-    ctrl = Controller(protocol.controller)
-    plant = protocol.plant
+    ctrl = Controller(controller_config(protocol))
+    plant = plant_config(protocol)
     cond = CONDITIONS["CG-H"]
     rng = np.random.default_rng(0)
     state = initial_state(ctrl, plant)
@@ -122,8 +123,8 @@ def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: 
         "realtime_factor": float(realtime),
         "realtime_factor_recorded": float(realtime_rec),
         "log_mb_per_minute": size / 1e6 / minutes,
-        "samples": int(protocol.controller.n_samples),
-        "control_points": int(protocol.controller.n_control),
+        "samples": int(ctrl.config.n_samples),
+        "control_points": int(ctrl.config.n_control),
         "control_hz": float(1.0 / plant.dt),
         **live_benchmark(live_seconds),
         "cores": os.cpu_count(),

@@ -9,6 +9,7 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
+from experiment.app import protocol_commands
 from experiment.errors import UserError
 
 
@@ -49,7 +50,7 @@ def _trial_device(args: argparse.Namespace, protocol):
 
     if args.operator == "simulated":
         params = sample_operator_params(args.seed if args.participant_seed is None else args.participant_seed)
-        return SimulatedDevice(params, "power_grid" if protocol.scenario == "power_grid" else "monitoring",
+        return SimulatedDevice(params, protocol.kind.kind,
                                args.seed ^ 0x5EED, paced=args.paced)
     return open_live_device(args.operator, device_config(protocol), device_options(args.device_option))
 
@@ -270,3 +271,4 @@ def register(sub: argparse._SubParsersAction) -> None:
         replay_cli = None
     if replay_cli is not None and hasattr(replay_cli, "register"):
         replay_cli.register(sub)
+    protocol_commands.register(sub)

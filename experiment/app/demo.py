@@ -67,7 +67,7 @@ def make_trial_runner(
         protocol = protocols[key]
         if device == "simulated":
             params = sample_operator_params(person_seed(study.seed, spec.pseudonym))
-            dev = SimulatedDevice(params, "power_grid" if protocol.scenario == "power_grid" else "monitoring",
+            dev = SimulatedDevice(params, protocol.kind.kind,
                                   spec.seed ^ 0x5EED, label="simulated", paced=paced)
         else:
             dev = open_live_device(device, device_config(protocol), device_options)

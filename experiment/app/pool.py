@@ -78,7 +78,7 @@ def metrics_trial(task: TrialTask) -> dict[str, Any]:
     from experiment.trial import run_trial
 
     protocol = _protocol(task.protocol_text)
-    kind = "power_grid" if protocol.scenario == "power_grid" else "monitoring"
+    kind = protocol.kind.kind
     device = SimulatedDevice(task.operator, kind, task.operator_seed, label="simulated")
     return run_trial(protocol, task.condition, task.seed, device, out=None).outcome
 

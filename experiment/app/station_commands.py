@@ -182,7 +182,7 @@ def cmd_station(args: argparse.Namespace) -> int:
         if args.input == "web":
             return station.device()
         station.flow.device_state("simulated", "a simulated participant steers")
-        kind = "power_grid" if tr.protocol.scenario == "power_grid" else "monitoring"
+        kind = tr.protocol.kind.kind
         return SimulatedDevice(sample_operator_params(tr.seed), kind, tr.seed ^ 0x5EED, paced=True)
 
     steps = None if args.seconds is None else max(1, int(round(args.seconds / trials[0].protocol.dt)))

@@ -30,53 +30,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+# The [device] section's model is protocol data (experiment.protocol), re-exported here beside its mapping.
+from experiment.protocol import AXES, OMEGA6_SAFE_FORCE_N, DeviceConfig
 
-OMEGA6_SAFE_FORCE_N = 6.0
-"""The default safe limit for the Omega.6: half its 12 N continuous force. A participant holds the
-handle lightly and is not braced for a push; the study's feedback saturates at 5 N (``[feedback]
-force_max``), so 6 N never changes the intended force and only bounds what a fault could render."""
-
-
-class DeviceConfig(BaseModel):
-    """The ``[device]`` section of a protocol (every key optional; the defaults are the paper's Omega.6)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    centre_m: tuple[float, float, float] = Field(
-        (0.0, 0.0, 0.0), description="handle position (device frame, m) at which u_h = 0")
-    dead_band_m: float = Field(0.004, ge=0.0, le=0.05, description="radius around the centre with u_h = 0, m")
-    gain_per_s: float = Field(6.0, gt=0.0, description="rate per displacement beyond the dead band, (m/s)/m")
-    max_rate_m_s: float = Field(0.5, gt=0.0, description="largest |u_h|, m/s")
-    axes: tuple[str, str] = Field(
-        ("+y", "-x"), description="the device axis (with sign) that drives world x, and world y")
-    end_button: int = Field(0, ge=-1, le=15, description="button that ends a trial of scenario #2 (-1: none)")
-    force_limit_n: float = Field(
-        OMEGA6_SAFE_FORCE_N, gt=0.0, le=12.0, description="safe force limit, N (the driver's own is never exceeded)")
-    ramp_in_s: float = Field(1.0, ge=0.0, le=10.0, description="force ramp-in at the start of a trial, s")
-    ramp_out_s: float = Field(0.5, ge=0.0, le=10.0, description="force ramp-out at the end of a trial, s")
-    stall_timeout_ms: float = Field(
-        80.0, gt=0.0, le=90.0, description="no command from the control loop for this long: force zeroed (stall)")
-    silence_timeout_ms: float = Field(
-        80.0, gt=0.0, le=90.0, description="nothing from the device for this long: force zeroed (device fault)")
-
-    @field_validator("axes")
-    @classmethod
-    def _axes(cls, v: tuple[str, str]) -> tuple[str, str]:
-        for a in v:
-            if a not in AXES:
-                raise ValueError(f"each axis must be one of {', '.join(AXES)}, got {a!r}")
-        if v[0][1] == v[1][1]:
-            raise ValueError(f"world x and world y need two different device axes, got {list(v)}")
-        return v
-
-    @model_validator(mode="after")
-    def _finite(self) -> DeviceConfig:
-        if not all(math.isfinite(c) for c in self.centre_m):
-            raise ValueError(f"centre_m must be three finite numbers, got {list(self.centre_m)}")
-        return self
+__all__ = ["AXES", "OMEGA6_SAFE_FORCE_N", "DeviceConfig", "axis_matrix", "handle_to_rate", "force_to_device",
+           "clamp_force", "ramp", "outside_workspace", "device_config"]
 
 
 def axis_matrix(axes: tuple[str, str]) -> np.ndarray:

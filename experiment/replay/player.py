@@ -47,6 +47,7 @@ from experiment.replay.verify import (
     status_line,
     trial_metrics,
 )
+from experiment.world.configure import sensor_model
 
 __all__ = ["GIF_MAX_FRAMES", "player_data", "player_html", "write_gif", "write_html"]
 
@@ -211,7 +212,7 @@ def _scene(log: TrialLog, protocol) -> _Scene:
             sc.path_t.append(_s(t))
             sc.path_pts.append([_r(v) for xy in p["samples"] for v in xy])
     if not sc.markers and protocol is not None:
-        sc.markers = [[_r(x), _r(y)] for x, y in protocol.controller.sensor.markers]
+        sc.markers = [[_r(x), _r(y)] for x, y in sensor_model(protocol).markers]
     return sc
 
 

@@ -24,8 +24,9 @@ from experiment.protocol import Protocol
 from experiment.station.station import Station, TrialLink
 from experiment.station.views import TrialHeader
 from experiment.trial import rendered_feedback
+from experiment.world.configure import controller_config, plant_config
 from experiment.world.plant import advance, initial_state
-from experiment.world.scenarios import MonitoringState, PowerGridState
+from experiment.world.scenarios import MonitoringState, make_state
 
 
 @dataclass(frozen=True)
@@ -43,11 +44,11 @@ def run_paced_trial(link: TrialLink, protocol: Protocol, condition: str, seed: i
     """One trial of ``protocol`` under ``condition`` in real time, the pages following it (module docstring).
     The pacing shifts by the time spent paused; an abort raises TrialAbortedError."""
     cond = get_condition(condition)
-    ctrl = Controller(protocol.controller)
-    plant, dt = protocol.plant, protocol.plant.dt
+    ctrl = Controller(controller_config(protocol))
+    plant, dt = plant_config(protocol), protocol.dt
     rng = np.random.default_rng(int(seed))
     state = initial_state(ctrl, plant)
-    scen = PowerGridState(protocol.task) if protocol.scenario == "power_grid" else MonitoringState(protocol.task)
+    scen = make_state(protocol)
     _, out0 = ctrl.step(state.ctrl, state.ekf.q, state.ekf.P, np.zeros(2), 0.0, cond)
     usr = out0.usr
     arrow, force = rendered_feedback(protocol, cond, out0.feedback)
@@ -79,10 +80,10 @@ def run_paced_trial(link: TrialLink, protocol: Protocol, condition: str, seed: i
                 device.render_force(force)
             lam = lambda_min_information(state.ekf.P)
             scen.step(state.t, true_prev[:2], state.q_true[:2], est_prev[:2], state.ekf.q[:2])
-            if isinstance(scen, PowerGridState) and scen.completed:
+            if scen.completed:
                 ended_by = "completed"
                 break
-            if cmd.ended and isinstance(scen, MonitoringState):
+            if cmd.ended and scen.operator_may_end:
                 ended_by = "operator"
                 break
     finally:
