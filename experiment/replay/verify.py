@@ -533,16 +533,39 @@ def _resimulated_messages(log: TrialLog, progress: Callable[[float, float], None
     return dict(resim.messages), exhausted
 
 
+STOPPED_ENDINGS = ("device_fault", "stall", "aborted")
+"""``ended_by`` of a live trial stopped before its end (experiment.trial): its closing lines are not re-simulated."""
+
+
+def _strip_stop(logged_msgs: dict) -> str | None:
+    """Set aside the closing lines of a stopped live trial (its ERROR line on /events and its outcome)."""
+    outcome = logged_msgs.get(lf.TOPIC_OUTCOME, [])
+    if not outcome or outcome[-1][1].get("ended_by") not in STOPPED_ENDINGS:
+        return None
+    logged_msgs[lf.TOPIC_OUTCOME] = outcome[:-1]
+    events = logged_msgs.get(lf.TOPIC_EVENTS, [])
+    if events and str(events[-1][1].get("message", "")).startswith("trial stopped ("):
+        logged_msgs[lf.TOPIC_EVENTS] = events[:-1]
+    return f"{outcome[-1][1]['ended_by']}: {outcome[-1][1].get('reason', '')}"
+
+
 def _comparable(log: TrialLog, resim_msgs: dict, exhausted: bool, steps: int) -> tuple[dict, dict, list[str]]:
-    """(logged, re-simulated messages, notes): the abort lines of a cut trial are set aside, and said so."""
+    """(logged, re-simulated messages, notes): the abort lines of a cut trial and the closing lines of a
+    stopped live trial are set aside, and said so; /live/timing (the wall clock's) is never compared."""
     logged_msgs = dict(log.messages)
     notes = []
+    if logged_msgs.pop(lf.TOPIC_LIVE_TIMING, None) is not None:
+        notes.append(f"{lf.TOPIC_LIVE_TIMING} measures the wall clock of the live run (not compared)")
+    resim_msgs.pop(lf.TOPIC_LIVE_TIMING, None)
     if exhausted:
         resim_msgs[lf.TOPIC_EVENTS], _ = _strip_abort(resim_msgs.get(lf.TOPIC_EVENTS, []))
     if log.salvaged or not log.complete:
         logged_msgs[lf.TOPIC_EVENTS], reason = _strip_abort(logged_msgs.get(lf.TOPIC_EVENTS, []))
         if reason:
             notes.append(f"the log ends with {reason!r} (not compared)")
+        stop = _strip_stop(logged_msgs)
+        if stop:
+            notes.append(f"the live trial was stopped ({stop}); its closing lines are not compared")
     if log.damaged:
         gap = log.gap_from_ns if log.gap_from_ns is not None else -1
         logged_msgs = {topic: [m for m in msgs if m[0] < gap] for topic, msgs in logged_msgs.items()}

@@ -196,3 +196,21 @@ def test_a_trial_that_cannot_start_still_releases_the_device(fake_sdk, tmp_path)
         run_trial(short("power_grid", 1.0), "CG-H", 1, omega6(fake_sdk), out=tmp_path / "t.mcap")
     assert_force_off(fake_sdk)
     assert (tmp_path / "t.mcap").read_bytes() == b"precious"
+
+
+def test_live_trials_verify_identical_whether_finished_or_stopped(fake_sdk, tmp_path):
+    """Replay re-simulates a live trial from its logged commands: /live/timing (the wall clock's) and the
+    closing lines of a stopped trial are set aside, everything else is bit for bit."""
+    from experiment.replay.verify import verify
+
+    fake_sdk.set_position(0.0, 0.03, 0.0)
+    done = run_trial(short("power_grid", 1.5), "CG-H", 1, omega6(fake_sdk), out=tmp_path / "done.mcap")
+    res = verify(done.path)
+    assert res.identical and not res.prefix_only, res.report()
+    assert any("/live/timing" in n for n in res.notes)
+    dev = spoiled(omega6(fake_sdk, DeviceConfig(ramp_in_s=0.0)), 20, lambda: time.sleep(0.3))
+    with pytest.raises(DeviceFaultError):
+        run_trial(short("power_grid", 3.0), "CG-H", 1, dev, out=tmp_path / "stall.mcap")
+    res = verify(tmp_path / "stall.mcap.partial")
+    assert res.identical and res.prefix_only, res.report()
+    assert any("stopped (stall" in n for n in res.notes)
