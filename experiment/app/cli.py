@@ -1,13 +1,31 @@
-"""The ``navstudy`` command: one sub-command per job, each registered by the package that owns it."""
+"""The ``navstudy`` command: one sub-command per job, each registered by the module that owns it."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from collections.abc import Sequence
+from importlib import import_module
 
+from analysis.errors import AnalysisError
 from experiment import __version__
 from experiment.errors import UserError
+from participants.errors import ParticipantsError
+
+COMMAND_MODULES = (
+    "experiment.app.commands",  # demo, trial, session, devices, export, bench
+    "experiment.app.replay_commands",  # replay, inspect
+    "experiment.app.protocol_commands",  # protocol
+    "experiment.app.station_commands",  # station
+    "experiment.app.power_commands",  # power, sweep
+    "experiment.app.validate_commands",  # validate
+    "participants.cli",  # participants, plan, questionnaire
+    "analysis.cli",  # report, anova
+)
+"""Each module has ``register(sub)``; it is imported only here, so the packages stay independent."""
+
+PERSON_ERRORS = (UserError, ParticipantsError, AnalysisError)
+"""What a person can act on: printed as one line, exit status 2, never a traceback."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,22 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"navstudy {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    # Each package registers its own commands; importing here keeps packages independent of each other.
-    from experiment.app import commands as experiment_commands
-
-    experiment_commands.register(sub)
-    try:
-        from participants import cli as participants_cli
-    except ImportError:  # pragma: no cover - package under construction
-        participants_cli = None
-    if participants_cli is not None and hasattr(participants_cli, "register"):
-        participants_cli.register(sub)
-    try:
-        from analysis import cli as analysis_cli
-    except ImportError:  # pragma: no cover - package under construction
-        analysis_cli = None
-    if analysis_cli is not None and hasattr(analysis_cli, "register"):
-        analysis_cli.register(sub)
+    for name in COMMAND_MODULES:
+        import_module(name).register(sub)
     return parser
 
 
@@ -42,7 +46,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         code = args.func(args)
-    except UserError as exc:
+    except PERSON_ERRORS as exc:
         print(f"navstudy {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

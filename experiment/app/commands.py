@@ -9,8 +9,8 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
-from experiment.app import protocol_commands
 from experiment.errors import UserError
+from participants.pseudonyms import pseudonym_arg
 
 
 def _fmt_outcome(o: dict) -> list[str]:
@@ -232,7 +232,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="the trial seed (plant noise and operator noise)")
     p.add_argument("--participant-seed", type=int, help="draws the simulated participant (default: --seed)")
     p.add_argument("--protocol", metavar="FILE", help="a protocol file (default: the shipped one of the scenario)")
-    p.add_argument("--pseudonym", default="SIM", help="the pseudonym in the log (default SIM)")
+    p.add_argument("--pseudonym", default="SIM", type=pseudonym_arg,
+                   help="the pseudonym in the log and the file name (default SIM)")
     p.add_argument("--out", default=".", metavar="DIR", help="folder for the trial file (default .)")
     p.add_argument("--paced", action="store_true", help="run in step with the wall clock (as with a live device)")
     p.add_argument("--json", action="store_true", help="print the outcome as JSON (the file under 'file')")
@@ -264,11 +265,3 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--live-seconds", type=_at_least(1), default=10, metavar="S",
                    help="length of the paced trial with the fake Omega.6 (default 10 s)")
     p.set_defaults(func=cmd_bench)
-
-    try:
-        from experiment.app import replay_commands as replay_cli
-    except ImportError:  # pragma: no cover - replay under construction
-        replay_cli = None
-    if replay_cli is not None and hasattr(replay_cli, "register"):
-        replay_cli.register(sub)
-    protocol_commands.register(sub)
