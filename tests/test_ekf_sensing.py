@@ -1,4 +1,4 @@
-"""Sensor (eq. 7, weights W) and the EKF: exact zero-weight handling, SPD covariance, consistency (NEES)."""
+"""Sensor (eq. (7), weights W) and the EKF: exact zero-weight handling, SPD covariance, consistency (NEES)."""
 
 import numpy as np
 import pytest

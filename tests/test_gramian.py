@@ -1,4 +1,4 @@
-"""Constructibility Gramian (eq. 4), the Riccati claim of Section III-A, Schatten norm, analytic gradient."""
+"""Constructibility Gramian (eq. (4)), the Riccati claim of Section III-A, Schatten norm, analytic gradient."""
 
 from decimal import Decimal, getcontext
 

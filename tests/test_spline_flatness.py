@@ -1,4 +1,4 @@
-"""Closed B-spline (eq. 3) and the unicycle flat map (Section V)."""
+"""Closed B-spline (eq. (3)) and the unicycle flat map (Section V)."""
 
 import numpy as np
 import pytest

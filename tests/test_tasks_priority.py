@@ -1,4 +1,4 @@
-"""Tasks 1–4 (values, Jacobians, drifts), the recursive priority (Appendix), feedback (eq. 5), closed loop."""
+"""Tasks 1–4 (values, Jacobians, drifts), the recursive priority (Appendix), feedback (eq. (5)), closed loop."""
 
 import numpy as np
 import pytest
@@ -90,7 +90,7 @@ def test_lower_tasks_never_change_the_rates_of_higher_ones(seed):
 
 
 def test_feedback_direction_increases_the_schatten_norm():
-    """Moving the user's point a small step along f_usr (eq. 5) — with the path following through the
+    """Moving the user's point a small step along f_usr (eq. (5)) — with the path following through the
     stack's least-norm change for the user task — increases ‖G‖_μ."""
     for user_task in ("point", "centroid"):
         ctrl = Controller(ControllerConfig(user_task=user_task))

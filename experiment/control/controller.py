@@ -1,14 +1,14 @@
-"""The perception-aware shared controller: the prioritized stack (Appendix, eqs. 8–11) and the user
-feedback (eq. 5).
+"""The perception-aware shared controller: the prioritized stack (Appendix, eqs. (8)–(11)) and the user
+feedback (eq. (5)).
 
 The control points move as ẋ_c = u_c (Section IV). u_c is built task by task, highest first
 (:mod:`experiment.control.tasks` gives the tasks, :mod:`experiment.control.priority` the recursion and its
 pseudo-inverse rule), asking ᶦȯ = −k_i ᶦo of each; then the CG task acts in the null space of the four
-(eq. 11): ⁵u = ⁴u + k₅ N₄ ∇ log‖G‖_μ. The gradient of log‖G‖_μ (= ∇‖G‖_μ / ‖G‖_μ, the direction of
-eq. 11's) keeps the step's scale independent of how much information has been gathered so far; its
+(eq. (11)): ⁵u = ⁴u + k₅ N₄ ∇ log‖G‖_μ. The gradient of log‖G‖_μ (= ∇‖G‖_μ / ‖G‖_μ, the direction of
+eq. (11)'s) keeps the step's scale independent of how much information has been gathered so far; its
 size is capped at ``cg_rate_max``.
 
-Feedback (eq. 5): f_usr = β J₄ (I − N₄) ∇ log‖G‖_μ maps the part of the CG gradient the autonomy may
+Feedback (eq. (5)): f_usr = β J₄ (I − N₄) ∇ log‖G‖_μ maps the part of the CG gradient the autonomy may
 not implement into the user's coordinates. (I − N₄) = (I − N₃) + (N₃ − N₄): the first part is what the
 tasks *above* the user's (coherency, regularity, length) lock, which the user cannot change either; J₄
 maps it into user space only incidentally and it can point downhill. navstudy's default,
@@ -20,7 +20,7 @@ gain is β⁻¹ fᵀ (J₄N₃)^{†ᵀ}... = ‖V₄ᵀ∇‖² > 0). ``"paper"
 Note that J₄ N₄ = 0 (N₄ removes the row space of J₄ N₃), so the literal eq. (5) is β J₄ ∇: what it shows
 the user does not depend on the projector at all (tested to 1e-9).
 
-The user's desired value integrates the operator's rate command, usr_d ← usr_d + u_h dt (eq. 10), and is
+The user's desired value integrates the operator's rate command, usr_d ← usr_d + u_h dt (eq. (10)), and is
 then kept within ``user_leash`` of the controlled point (anti-windup; :meth:`Controller.step`).
 
 A control point never moves faster than ``point_rate_max``: with ``saturation = "stack"`` the speed is
@@ -64,27 +64,27 @@ class ControllerConfig:
     ``measurement_variance_rate``, ``ekf_update``); the shipped protocols set the corrected values.
     """
 
-    sensor: SensorModel = field(default_factory=SensorModel.paper)  # markers, R per reading, D1, D2 (eq. 7)
-    n_control: int = 12  # N, control points of the closed spline (eq. 3)
+    sensor: SensorModel = field(default_factory=SensorModel.paper)  # markers, R per reading, D1, D2 (eq. (7))
+    n_control: int = 12  # N, control points of the closed spline (eq. (3))
     period: float = 20.0  # T, s per loop
     n_samples: int = 64  # M, quadrature samples per loop
     length_desired: float = 10.0  # L_d, m
     user_task: str = "point"  # "point" (scenario #1) or "centroid" (scenario #2)
     point_ahead: float = 2.0  # s̃, loop-parameter offset of the controlled point, s
     mu: float = -10.0  # Schatten exponent μ ≪ −1 (Problem 1)
-    k_coherency: float = 5.0  # k₁, 1/s (eq. 8)
-    k_regularity: float = 1.0  # k₂, 1/s (eq. 9)
+    k_coherency: float = 5.0  # k₁, 1/s (eq. (8))
+    k_regularity: float = 1.0  # k₂, 1/s (eq. (9))
     k_length: float = 2.0  # k₃, 1/s
-    k_user: float = 2.0  # k₄, 1/s (eq. 10)
-    k_cg: float = 2.0  # k₅, gain of the CG ascent (eq. 11)
+    k_user: float = 2.0  # k₄, 1/s (eq. (10))
+    k_cg: float = 2.0  # k₅, gain of the CG ascent (eq. (11))
     cg_rate_max: float = 1.0  # m/s, cap on ‖⁵u − ⁴u‖
     point_rate_max: float = 2.0  # m/s, cap on the speed of any control point (see saturation)
     # "uniform": the whole u_c is slowed (every task gives way; older logs); "stack": lowest priority first
     saturation: str = "uniform"
-    user_leash: float = math.inf  # m, largest ‖usr_d − usr‖ (anti-windup of eq. 10; inf: eq. 10 as written)
+    user_leash: float = math.inf  # m, largest ‖usr_d − usr‖ (anti-windup of eq. (10); inf: eq. (10) as written)
     max_point_step: float = 0.08  # m, largest control-point move of one Euler sub-step
     max_substeps: int = 8  # Euler sub-steps per control step at most (the last one finishes the step)
-    v_min: float = 0.15  # m/s, flatness-regularity threshold (eq. 9)
+    v_min: float = 0.15  # m/s, flatness-regularity threshold (eq. (9))
     # m/s, divisions by v use max(v, v_guard) near the flatness singularity v = 0 (0: none, as older logs)
     v_guard: float = 0.0
     beta: float = 1.0  # feedback gain of eq. (5)
@@ -121,7 +121,7 @@ def _check_config(c: ControllerConfig) -> None:
     if c.mu >= -1:
         raise ValueError(f"mu must be ≪ −1 (e.g. −10), got {c.mu}")
     if not c.user_leash > 0:
-        raise ValueError(f"user_leash must be > 0 m (a large value gives eq. 10 literally), got {c.user_leash}")
+        raise ValueError(f"user_leash must be > 0 m (a large value gives eq. (10) literally), got {c.user_leash}")
     if c.n_control < 6:
         raise ValueError(f"n_control must be at least 6 for the four tasks to leave room, got {c.n_control}")
     if not (isinstance(c.max_substeps, int) and c.max_substeps >= 1):
@@ -234,10 +234,10 @@ class Controller:
     def log_schatten_and_gradient(
         self, X: np.ndarray, b_now: np.ndarray, P_inv: np.ndarray, p_samples: np.ndarray | None = None
     ) -> tuple[float, np.ndarray]:
-        """log ‖G‖_μ over the next full loop from s_t (eq. 4) and its analytic gradient w.r.t. x_c (2N,).
+        """log ‖G‖_μ over the next full loop from s_t (eq. (4)) and its analytic gradient w.r.t. x_c (2N,).
 
         b_now is the basis row at s_t; the horizon starts and ends at γ(s_t) (one full loop), with the
-        prior P(t)⁻¹ held there. The position gradient maps to x_c through the constant B0 (eq. 3).
+        prior P(t)⁻¹ held there. The position gradient maps to x_c through the constant B0 (eq. (3)).
         """
         c, B = self.config, self.basis
         if p_samples is None:
@@ -318,7 +318,7 @@ class Controller:
         q_hat_dot: np.ndarray | None = None,
         P_inv: np.ndarray | None = None,
     ) -> tuple[ControllerState, ControlOutput]:
-        """One control step: u_c from the stack, x_c ← x_c + u_c dt, usr_d ← usr_d + u_h dt (eq. 10),
+        """One control step: u_c from the stack, x_c ← x_c + u_c dt, usr_d ← usr_d + u_h dt (eq. (10)),
         usr_d kept within ``user_leash`` of the point (:func:`experiment.control.kernel.control_step`).
 
         ``state.s`` must already be the current parameter s_t; the caller advances it with time.

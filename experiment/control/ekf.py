@@ -6,7 +6,7 @@ P⁻ = F P Fᵀ + G Q_u Gᵀ. Update in information form,
     P⁺ = (P⁻⁻¹ + Cᵀ R_W⁻¹ C)⁻¹,   q⁺ = q⁻ + P⁺ Cᵀ R_W⁻¹ (z − h(q⁻)),   R_W⁻¹ = W R⁻¹ W,
 
 so a marker with weight zero contributes exactly nothing (its rows are dropped, never inverted). This is
-the same information recursion whose noise-free limit is the Constructibility Gramian (eq. 4). The
+the same information recursion whose noise-free limit is the Constructibility Gramian (eq. (4)). The
 update is compiled with numba (it runs every control step); the 3 × 3 algebra is written out.
 
 The second-order update (``ControllerConfig.ekf_update = "second_order"``): a squared distance is

@@ -1,14 +1,14 @@
-"""Constructibility Gramian (eq. 4) of the unicycle, its Schatten norm and the analytic gradient.
+"""Constructibility Gramian (eq. (4)) of the unicycle, its Schatten norm and the analytic gradient.
 
 For the unicycle the linearised dynamics along a path are δẋ = −v sin θ δθ, δẏ = v cos θ δθ, δθ̇ = 0, so
 the state-transition matrix has a closed form in the positions alone. Mapping the state at the end of
-the horizon back to time τ (the Φ(τ, t_f) of eq. 4):
+the horizon back to time τ (the Φ(τ, t_f) of eq. (4)):
 
     Φ(τ, t_f) = [[1, 0,  y_f − y_τ],
                  [0, 1, −(x_f − x_τ)],
                  [0, 0,  1]]          =  [[I, r_τ], [0, 1]],   r_τ = S (p_f − p_τ),  S = [[0, 1], [−1, 0]].
 
-With H_τ = Cᵀ R_W⁻¹ C (only its position block is non-zero, eq. 7; R_W⁻¹ = W R⁻¹ W), eq. (4) becomes
+With H_τ = Cᵀ R_W⁻¹ C (only its position block is non-zero, eq. (7); R_W⁻¹ = W R⁻¹ W), eq. (4) becomes
 
     G = Φ(t, t_f)ᵀ P(t)⁻¹ Φ(t, t_f) + Σ_k c · Φ(τ_k, t_f)ᵀ H_k Φ(τ_k, t_f),
 

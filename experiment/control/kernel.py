@@ -5,7 +5,7 @@ The Python-level calls cost more than the maths, so the step never leaves numba.
 
 * ``X`` (N, 2) control points, ``usr_d`` (2,) the user's desired value, ``signals`` (8,) = q̂ (3), q̂̇ (3),
   u_h (2), ``P_inv`` (3, 3), the parameter ``s`` and the step ``dt``;
-* ``basis`` (2, M, N): the constant sampled basis B0, B1 (eq. 3); ``sensor`` (m, 3): marker x, y and the
+* ``basis`` (2, M, N): the constant sampled basis B0, B1 (eq. (3)); ``sensor`` (m, 3): marker x, y and the
   variance of one reading R_ii; ``prm``: :class:`StepParams`, the configuration as numbers.
 
 The functions below are the pieces of the step, each a named stage; the task, stack and Gramian maths
@@ -37,7 +37,7 @@ class StepParams(NamedTuple):
     period: float
     point_ahead: float
     ds: float
-    sample_weight: float  # c = Δτ · f_m of the Gramian's sum (eq. 4)
+    sample_weight: float  # c = Δτ · f_m of the Gramian's sum (eq. (4))
     d1: float
     d2: float
     mu: float
@@ -89,7 +89,7 @@ def flat_inputs(X, rows, v_guard):
 
 @njit(cache=True)
 def _tasks(X, rows_now, rows_ahead, basis, signals, usr_d, prm):
-    """Tasks 1–4 (eqs. 8–10) at x_c; also the samples of γ."""
+    """Tasks 1–4 (eqs. (8)–(10)) at x_c; also the samples of γ."""
     B0, B1 = basis[0], basis[1]
     p = B0 @ X
     dpath = B1 @ X
@@ -136,7 +136,7 @@ def _stack(t1, t2, t3, t4, prm):
 
 @njit(cache=True)
 def _gradient(X, p, row_now, basis, P_inv, sensor, prm):
-    """log ‖G‖_μ over the next full loop (eq. 4) and its gradient w.r.t. x_c (2N,)."""
+    """log ‖G‖_μ over the next full loop (eq. (4)) and its gradient w.r.t. x_c (2N,)."""
     markers, r_diag = sensor[:, 0:2], sensor[:, 2]
     p_now = row_now @ X
     G = _gramian(p, p_now, p_now, P_inv, markers, r_diag, prm.d1, prm.d2, prm.sample_weight)
@@ -149,7 +149,7 @@ def _gradient(X, p, row_now, basis, P_inv, sensor, prm):
 
 @njit(cache=True)
 def _with_cg(u, levels, numbers, N4, grad, cg_task, prm):
-    """⁵u = ⁴u + k₅ N₄ ∇ (eq. 11), the CG step capped at cg_rate_max; the levels with it appended."""
+    """⁵u = ⁴u + k₅ N₄ ∇ (eq. (11)), the CG step capped at cg_rate_max; the levels with it appended."""
     projected = N4 @ grad
     if not cg_task:
         return u, levels, numbers, projected
@@ -166,7 +166,7 @@ def _with_cg(u, levels, numbers, N4, grad, cg_task, prm):
 
 @njit(cache=True)
 def evaluate(X, usr_d, rows_now, rows_ahead, basis, signals, P_inv, sensor, prm, cg_task):
-    """The stack, the CG task, the feedback (eq. 5) and the speed cap at fixed x_c: :class:`Rates`."""
+    """The stack, the CG task, the feedback (eq. (5)) and the speed cap at fixed x_c: :class:`Rates`."""
     t1, t2, t3, t4, p = _tasks(X, rows_now, rows_ahead, basis, signals, usr_d, prm)
     u4, N4, N3, levels, numbers = _stack(t1, t2, t3, t4, prm)
     log_norm, grad = _gradient(X, p, rows_now[0], basis, P_inv, sensor, prm)
@@ -215,7 +215,7 @@ def evaluate_at(X, usr_d, signals, P_inv, s, cg_task, basis, sensor, prm):
 @njit(cache=True)
 def control_step(X, usr_d, signals, P_inv, s, dt, cg_task, basis, sensor, prm):
     """x_c ← x_c + u_c dt in Euler sub-steps (none moves a point more than max_point_step), usr_d ← usr_d +
-    u_h dt (eq. 10), then usr_d kept within user_leash of the point.
+    u_h dt (eq. (10)), then usr_d kept within user_leash of the point.
 
     Returns (X, usr_d, the first sub-step's :class:`Rates`, the most important task any sub-step's cap
     scaled (0: none) and its smallest scale, the number of sub-steps, all Gramians positive definite,

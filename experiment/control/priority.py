@@ -1,4 +1,4 @@
-"""Recursive task-priority solution with null-space projectors (Appendix, eqs. 8–10; Siciliano &
+"""Recursive task-priority solution with null-space projectors (Appendix, eqs. (8)–(10); Siciliano &
 Slotine 1991).
 
 For tasks k = 1 … K with Jacobians J_k and desired task velocities ė_k (= −k_k ᵏo − drift_k):

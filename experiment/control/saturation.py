@@ -1,7 +1,7 @@
 """Bounding the speed of the control points without breaking the priority order of the stack.
 
 The rate u_c = Σ_k Δu_k is a sum of the stack's levels, highest priority first: Δu_k = ᵏu − ᵏ⁻¹u for the
-tasks 1–4 (:mod:`experiment.control.priority`) and Δu_5 = k₅ N₄ ∇ log‖G‖_μ, the CG ascent (eq. 11). Each
+tasks 1–4 (:mod:`experiment.control.priority`) and Δu_5 = k₅ N₄ ∇ log‖G‖_μ, the CG ascent (eq. (11)). Each
 Δu_k lies in the null space of the tasks above it, so scaling Δu_k — or any lower level — leaves the rates
 J_i u_c of every task i < k exactly as the stack set them.
 

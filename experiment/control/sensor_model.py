@@ -1,4 +1,4 @@
-"""The model of the range sensor of Section V: squared distances to four markers (eq. 7), distance weights W(d).
+"""The model of the range sensor of Section V: squared distances to four markers (eq. (7)), distance weights W(d).
 
 z_i = ‖p − F_i‖² + ν_i, with markers F_i = (0, d), (d, 0), (0, −d), (−d, 0). The measurement covariance
 is weighted as R_W⁻¹ = Wᵀ R⁻¹ W, W = diag(w_i) (Section V). The weight used here is

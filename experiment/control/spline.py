@@ -1,6 +1,6 @@
 """Closed (periodic) uniform cubic B-spline: the robot's path γ(x_c, s) of eq. (3).
 
-The flat outputs (x, y) of the unicycle are γ(s) = B_s(s) x_c (eq. 3) with N control points
+The flat outputs (x, y) of the unicycle are γ(s) = B_s(s) x_c (eq. (3)) with N control points
 x_c = (x_{c,1}, …, x_{c,N}) ∈ R^{2N}. Here the spline is *closed*: uniform knots, periodic basis, so
 γ, γ', γ'' are continuous across the seam. The parameter s is time over one loop of period T (the robot
 runs the loop persistently, ṡ = 1), so segment j covers s ∈ [jT/N, (j+1)T/N).
@@ -46,7 +46,7 @@ def _local_basis(t: np.ndarray, derivative: int) -> np.ndarray:
 
 
 def basis_matrix(n_control: int, period: float, s: np.ndarray | float, derivative: int = 0) -> np.ndarray:
-    """Rows of the closed-spline basis B_s^{(derivative)}(s) (eq. 3): shape (len(s), N), or (N,) for scalar s.
+    """Rows of the closed-spline basis B_s^{(derivative)}(s) (eq. (3)): shape (len(s), N), or (N,) for scalar s.
 
     Derivatives are with respect to the loop parameter s (seconds), i.e. they include (N/T)^derivative.
     """

@@ -1,15 +1,15 @@
-"""The prioritized tasks of Problem 1 (Section III-B) and their Jacobians (Appendix, eqs. 8–11).
+"""The prioritized tasks of Problem 1 (Section III-B) and their Jacobians (Appendix, eqs. (8)–(11)).
 
 Every task i gives its value ᶦo, its Jacobian J_i = ∂ᶦo/∂x_c (rows × 2N) and its *drift*: the part of
 ᶦȯ that does not come from u_c = ẋ_c, so that ᶦȯ = J_i u_c + drift_i. The stack then asks for
 ᶦȯ = −k_i ᶦo. Control points are (N, 2) arrays; x_c is their row-major ravel (x₁, y₁, x₂, y₂, …).
 
-1. state coherency (eq. 8): ¹o = q_γ(x_c, s_t) − q̂, drift = J_s ṡ − q̂̇ with J_s = (γ', ω) and ṡ = 1.
-2. flatness regularity (eq. 9): ²o = U = Σ_k Δs 𝒰(v_k) with the repulsive potential
+1. state coherency (eq. (8)): ¹o = q_γ(x_c, s_t) − q̂, drift = J_s ṡ − q̂̇ with J_s = (γ', ω) and ṡ = 1.
+2. flatness regularity (eq. (9)): ²o = U = Σ_k Δs 𝒰(v_k) with the repulsive potential
    𝒰(v) = ½ (1/v − 1/v_min)² for v < v_min, 0 otherwise (C¹ at v_min, → ∞ as v → 0).
 3. length: ³o = L(x_c) − L_d, L the length of one loop (the horizon is the next full loop, so
    L(s_t, s_f) = L_d − L_t reduces to the loop length L_d on a persistent path).
-4. user task (eq. 10), with the operator commanding the rate usr_d' = u_h:
+4. user task (eq. (10)), with the operator commanding the rate usr_d' = u_h:
    point on the path ⁴o = γ(s_t + s̃) − usr_d (drift γ'(s_t + s̃) − u_h), s̃ a loop-parameter offset; or
    centroid ⁴o = ∫γ v ds / ∫v ds − usr_d (the arc-length centroid; the paper's printed fraction is garbled).
 
@@ -58,7 +58,7 @@ def state_coherency(
     X: np.ndarray, b0: np.ndarray, b1: np.ndarray, b2: np.ndarray, q_hat: np.ndarray, q_hat_dot: np.ndarray,
     v_guard: float,
 ) -> TaskTerms:
-    """Task 1 (eq. 8) at the basis rows b0, b1, b2 of the current parameter s_t."""
+    """Task 1 (eq. (8)) at the basis rows b0, b1, b2 of the current parameter s_t."""
     p, d1, d2 = b0 @ X, b1 @ X, b2 @ X
     v2 = max(d1[0] * d1[0] + d1[1] * d1[1], v_guard * v_guard)
     theta = np.arctan2(d1[1], d1[0])
@@ -91,7 +91,7 @@ def regularity_potential(v: np.ndarray, v_min: float, v_guard: float) -> tuple[n
 def flatness_regularity(
     B1: np.ndarray, d1: np.ndarray, v: np.ndarray, ds: float, v_min: float, v_guard: float
 ) -> TaskTerms:
-    """Task 2 (eq. 9): U = Σ Δs 𝒰(v_k); J₂ = Σ Δs 𝒰'(v_k) (γ'_k/v_k)ᵀ B1_k (all zero when inactive)."""
+    """Task 2 (eq. (9)): U = Σ Δs 𝒰(v_k); J₂ = Σ Δs 𝒰'(v_k) (γ'_k/v_k)ᵀ B1_k (all zero when inactive)."""
     pot, dpot = regularity_potential(v, v_min, v_guard)
     g = B1.T @ (d1 * (ds * dpot / np.maximum(v, v_guard))[:, None])
     return TaskTerms(np.array([ds * pot.sum()]), g.reshape(1, -1), np.zeros(1))

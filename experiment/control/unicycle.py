@@ -1,4 +1,4 @@
-"""Unicycle kinematics (eq. 6): q̇ = (v cos θ, v sin θ, ω), q = (x, y, θ), u = (v, ω)."""
+"""Unicycle kinematics (eq. (6)): q̇ = (v cos θ, v sin θ, ω), q = (x, y, θ), u = (v, ω)."""
 
 from __future__ import annotations
 

@@ -1,12 +1,12 @@
 """An independent reference of one whole control step, in plain numpy (no numba, no navstudy code).
 
-It is written from the paper (eqs. 3–11, the Appendix) and the documented choices of navstudy, not from
+It is written from the paper (eqs. (3)–(11), the Appendix) and the documented choices of navstudy, not from
 the compiled kernel, and computes every derivative a different way:
 
-* the spline (eq. 3) with :class:`scipy.interpolate.BSpline` on periodic knots;
+* the spline (eq. (3)) with :class:`scipy.interpolate.BSpline` on periodic knots;
 * every task Jacobian and the gradient of log‖G‖_μ by complex-step differentiation (f(x + i h)/h, exact
   to rounding) of the task values and of log‖G‖_μ = (1/μ) log tr(G^μ) (μ an integer), G summed as
-  Φᵀ Cᵀ R_W⁻¹ C Φ matrices over the samples (eq. 4);
+  Φᵀ Cᵀ R_W⁻¹ C Φ matrices over the samples (eq. (4));
 * the stack with the Appendix's projectors N_k = N_{k−1} − (J_k N_{k−1})^† (J_k N_{k−1}) (numpy's
   pseudo-inverse) and the damped inverse singular values of :mod:`experiment.control.priority`'s rule;
 * the speed cap of the "stack" rule by bisection (the kernel solves a quadratic).
@@ -124,7 +124,7 @@ def tasks(geo, X, s, q_hat, q_hat_dot, usr_d, u_h):
     return out
 
 
-# --- the Gramian (eq. 4) and log‖G‖_μ -------------------------------------------------------------
+# --- the Gramian (eq. (4)) and log‖G‖_μ -------------------------------------------------------------
 def smootherstep_weight(dist, d1, d2):
     tau = (dist - d1) / (d2 - d1)
     w = 1.0 - tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
@@ -229,7 +229,7 @@ def saturate(levels, numbers, cfg):
 
 # --- one evaluation and the whole step ---------------------------------------------------------------
 def evaluate(geo, X, s, q_hat, q_hat_dot, usr_d, u_h, P_inv, cg_task):
-    """The stack, the CG ascent (eq. 11), the feedback (eq. 5) and the speed cap at fixed x_c."""
+    """The stack, the CG ascent (eq. (11)), the feedback (eq. (5)) and the speed cap at fixed x_c."""
     cfg = geo.cfg
     r_diag = cfg.reading_variances()
     task_list = tasks(geo, X, s, q_hat, q_hat_dot, usr_d, u_h)

@@ -54,7 +54,7 @@ def _config(rate: float, variance_rate: float | None) -> ControllerConfig:
 
 
 def test_a_stated_variance_rate_gives_the_same_information_per_second():
-    """R is the variance of one reading at 20 Hz: at 100 Hz a reading has 5 R, so the Gramian (eq. 4) and
+    """R is the variance of one reading at 20 Hz: at 100 Hz a reading has 5 R, so the Gramian (eq. (4)) and
     the filter's information after a second of readings are the same at both rates."""
     at20, at100 = Controller(_config(20.0, 20.0)), Controller(_config(100.0, 20.0))
     np.testing.assert_allclose(at100.reading_variance, 5.0 * at20.reading_variance)

@@ -39,7 +39,7 @@ def _recorded_trial(monkeypatch, scenario: str, condition: str, seconds: float) 
 
 
 @pytest.mark.parametrize(("scenario", "condition", "seconds"), [
-    ("power_grid", "N", 40.0), ("power_grid", "CG-H", 40.0), ("infrastructure_monitoring", "CG-N", 60.0)])
+    ("power_grid", "N", 40.0), ("power_grid", "CG-H", 40.0), ("infrastructure_monitoring", "CG-H", 120.0)])
 def test_with_the_caps_active_the_tasks_above_the_scaled_one_keep_their_rates(monkeypatch, scenario, condition,
                                                                               seconds):
     ctrl = _recorded_trial(monkeypatch, scenario, condition, seconds)
