@@ -12,8 +12,10 @@ puts each beside the same scenario × metric of a study's results (the report's 
 * a verdict (:data:`VERDICTS`): for a test the paper found significant, *replicated* when this study's p
   is below α and every stated difference has the same sign; *same direction, not significant*;
   *significant, another direction*; or *not replicated*. For a test the paper found not significant,
-  *replicated (no effect)* when p ≥ α, else *not replicated (an effect)*. *not computed* when the report
-  could not run the test (its reason is given).
+  *replicated (no effect)* when p ≥ α, else *not replicated (an effect)*. *inconclusive (no variance)*
+  when at least half of the conditions have no variance (e.g. every trial ran to the time limit: the
+  test then rests on a handful of values). *not computed* when the report could not run the test (its
+  reason is given).
 
 The comparison is of verdicts and signs only: a study's F is not expected to equal the paper's.
 """
@@ -41,6 +43,7 @@ VERDICTS = (
     "significant, another direction",
     "not replicated",
     "not replicated (an effect)",
+    "inconclusive (no variance)",
     "not computed",
 )
 
@@ -92,6 +95,15 @@ class Comparison:
     corrected: bool = False
     means: dict[str, float] = field(default_factory=dict)
     holds: tuple[tuple[str, bool], ...] = ()
+    constant: tuple[str, ...] = ()  # conditions in which every participant has the same value
+
+    @property
+    def caveat(self) -> str:
+        """A warning when most conditions have no variance (e.g. every trial ran to the time limit): the
+        test then rests on the few values that differ, and its verdict says little."""
+        if self.means and 2 * len(self.constant) >= len(self.means):
+            return f"no variance in {', '.join(self.constant)}: the test rests on the few values that differ"
+        return ""
 
     @property
     def computed(self) -> bool:
@@ -105,8 +117,9 @@ class Comparison:
         """``F(2.10, 18.90) = 3.40, p = .052`` (or why it was not computed)."""
         if not self.computed:
             return f"not computed: {self.error}"
-        return (f"F({apa.fmt_df(self.df1, self.corrected)}, {apa.fmt_df(self.df2, self.corrected)}) = "
+        text = (f"F({apa.fmt_df(self.df1, self.corrected)}, {apa.fmt_df(self.df2, self.corrected)}) = "
                 f"{apa.fmt_stat(self.F)}, {apa.fmt_p(self.p)}")
+        return f"{text} ({self.caveat})" if self.caveat else text
 
     def direction_text(self) -> str:
         """Each stated difference with ✓ (this study's means agree) or ✗; the order of the means when the
@@ -127,7 +140,7 @@ class Comparison:
             "paper_significant": t.significant, "paper_direction": list(t.direction),
             "study": self.study_text(), "F": self.F, "df1": self.df1, "df2": self.df2, "p": self.p,
             "significant": self.significant, "means": self.means,
-            "direction_holds": {d: ok for d, ok in self.holds}, "verdict": self.verdict,
+            "direction_holds": {d: ok for d, ok in self.holds}, "verdict": self.verdict, "caveat": self.caveat,
         }
 
 
@@ -169,6 +182,7 @@ def compare_one(test: PaperTest, rep: dict | None, alpha: float = ALPHA) -> Comp
     a = rep["anova"]
     reported = a["reported"]
     means = {d["level"]: float(d["mean"]) for d in rep["descriptives"] if d.get("mean") is not None}
+    constant = tuple(d["level"] for d in rep["descriptives"] if d.get("sd") == 0)
     holds = tuple((f"{hi} > {lo}", hi in means and lo in means and means[hi] > means[lo]) for hi, lo in test.claims)
     p = reported.get("p")
     if p is None or a.get("F") is None or (isinstance(p, float) and math.isnan(p)):
@@ -181,8 +195,11 @@ def compare_one(test: PaperTest, rep: dict | None, alpha: float = ALPHA) -> Comp
                   ("same direction, not significant" if every else "not replicated")
     else:
         verdict = "not replicated (an effect)" if sig else "replicated (no effect)"
+    if constant and 2 * len(constant) >= len(means):
+        verdict = "inconclusive (no variance)"
     return Comparison(test, verdict, F=float(a["F"]), df1=float(reported["df1"]), df2=float(reported["df2"]),
-                      p=float(p), corrected=a.get("chosen", "none") != "none", means=means, holds=holds)
+                      p=float(p), corrected=a.get("chosen", "none") != "none", means=means, holds=holds,
+                      constant=constant)
 
 
 def compare(scenarios: Mapping[str, Mapping[str, dict]], alpha: float = ALPHA) -> list[Comparison]:

@@ -66,6 +66,12 @@ def test_verdicts_follow_significance_and_the_stated_differences():
     assert compare_one(null_test, _rep(dict.fromkeys(CONDITIONS, 0.0), 1.0)).verdict == "replicated (no effect)"
     assert compare_one(null_test, _rep({"N": 3.0, "CG-N": 0, "CG-V": 0, "CG-H": 0}, 0.3)).verdict == \
         "not replicated (an effect)"
+    # every trial at the limit but one
+    rows = [{"participant": f"P{i}", "condition": c, "y": 1.0 - (0.2 if (i, c) == (0, "N") else 0.0)}
+            for i in range(10) for c in CONDITIONS]
+    ceiling = report_dict(pd.DataFrame(rows), dv="y", within="condition", subject="participant", levels=CONDITIONS)
+    flat = compare_one(null_test, ceiling)
+    assert flat.verdict == "inconclusive (no variance)" and "no variance in CG-N, CG-V, CG-H" in flat.study_text()
     missing = compare_one(null_test, {"error": "every trial ran into the time limit"})
     assert missing.verdict == "not computed" and "time limit" in missing.study_text()
     assert {c.verdict for c in compare({})} == {"not computed"} and set(VERDICTS) >= {slow_n.verdict, weak.verdict}
