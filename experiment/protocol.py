@@ -638,8 +638,15 @@ def _describe(error: dict[str, Any], root: type[BaseModel], prefix: tuple) -> st
 def _where(loc: tuple) -> str:
     out = ""
     for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+        out += f"[{part}]" if isinstance(part, int) else (f".{_name(part)}" if out else _name(part))
     return out
+
+
+def _name(part: Any) -> str:
+    """A key as the message shows it: as written, or quoted with escapes when it holds a control character
+    (a carriage return or an escape sequence from the file must not rewrite the person's terminal)."""
+    text = str(part)
+    return text if text.isprintable() else repr(text)
 
 
 def _field_at(root: type[BaseModel], loc: tuple) -> Any:
@@ -660,8 +667,8 @@ def _unknown(loc: tuple, root: type[BaseModel], prefix: tuple) -> str:
     model = root if len(loc) == 1 else getattr(_field_at(root, loc[:-1]), "annotation", None)
     keys = list(model.model_fields) if isinstance(model, type) and issubclass(model, BaseModel) else []
     if model is ProtocolConfig:
-        return f"[{loc[-1]}]: unknown section; the sections are " + ", ".join(f"[{k}]" for k in keys)
-    table = (prefix + loc)[-2] if len(prefix + loc) > 1 else "it"
+        return f"[{_name(loc[-1])}]: unknown section; the sections are " + ", ".join(f"[{k}]" for k in keys)
+    table = _name((prefix + loc)[-2]) if len(prefix + loc) > 1 else "it"
     return f"{_where(prefix + loc)}: unknown key; the keys of [{table}] are " + ", ".join(keys)
 
 

@@ -66,8 +66,6 @@ def test_a_huge_seed_is_a_seed_and_the_trial_re_simulates(cli, tmp_path, short_p
     accepted(cli("replay", path, "--verify"), "identical")
 
 
-@pytest.mark.xfail(strict=True, reason=f"{COMMANDS_PY}: --pseudonym type=participants.pseudonyms.pseudonym_arg "
-                                       "(now the file is written outside --out)")
 @pytest.mark.parametrize("kind", ["relative", "absolute"])
 def test_a_pseudonym_that_is_a_path_is_refused_and_nothing_is_written(cli, tmp_path, short_protocol_file, kind):
     out = tmp_path / "a" / "b" / "out"  # ../../X would land in tmp_path/a, still inside the test's folder

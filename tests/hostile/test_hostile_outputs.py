@@ -163,9 +163,23 @@ def test_simultaneous_trials_into_one_folder_never_overwrite(short_protocol_file
 
 
 @pytest.mark.xfail(strict=True, reason="needs fix in experiment/app/commands.py: when TrialWriter finds the attempt "
-                                       "taken (FileExistsError: a simultaneous run), take the next attempt number "
-                                       "(now the other runs end in a FileExistsError traceback)")
-def test_simultaneous_trials_into_one_folder_all_get_their_own_attempt(short_protocol_file, tmp_path):
-    got = _simultaneous_trials(short_protocol_file, tmp_path)
-    assert [code for code, _ in got] == [0, 0, 0], got
-    assert sorted(p.name[-8:] for p in tmp_path.glob("*.mcap")) == ["_a1.mcap", "_a2.mcap", "_a3.mcap"]
+                                       "taken (FileExistsError: a simultaneous run won the race between the check and "
+                                       "the exclusive open), take the next attempt number (now a FileExistsError "
+                                       "traceback)")
+def test_a_run_that_loses_the_race_for_an_attempt_takes_the_next(cli, short_protocol_file, tmp_path, monkeypatch):
+    import experiment.trial
+    from experiment.log.format import partial_path
+
+    real = experiment.trial.TrialWriter
+    raced = []
+
+    def other_run_first(path, *args, **kwargs):  # the other run opens this attempt's .partial just before us
+        if not raced:
+            raced.append(path)
+            partial_path(path).write_bytes(b"\x89MCAP0\r\n")
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(experiment.trial, "TrialWriter", other_run_first)
+    o = cli(*_trial(short_protocol_file, tmp_path))
+    accepted(o, "_a2.mcap")
+    assert partial_path(raced[0]).read_bytes() == b"\x89MCAP0\r\n"  # the other run's file is untouched
