@@ -4,6 +4,7 @@
 ``power.json``::
 
     kind: "pilot" | "simulation"        simulated: bool (any simulated participant in the data)
+    generated: ISO time (UTC)
     alpha, target, sizes: [N, ...]       assumptions: [sentence, ...]
     source: {data_dir, n_participants} | {pool: {...}, studies, seed, band}
     effects: [{scenario, metric, metric_title, transform, test: anova|friedman|ttest|wilcoxon, a, b,
@@ -76,7 +77,8 @@ def pilot_power(data_dir: str | Path, sizes: Sequence[int], *, alpha: float = 0.
     n_people = int(study.trials[SUBJECT].nunique())
     effects = table_effects(study.trials, study.questionnaires, study.scenarios, curve_sizes(sizes, n_people),
                             alpha=alpha, target=target)
-    return {"kind": "pilot", "simulated": study.simulated, "alpha": alpha, "target": target, "sizes": list(sizes),
+    return {"kind": "pilot", "simulated": study.simulated, "generated": _now(), "alpha": alpha, "target": target,
+            "sizes": list(sizes),
             "assumptions": list(pw.ANALYTIC_ASSUMPTIONS),
             "source": {"data_dir": str(data_dir), "n_participants": n_people}, "effects": effects}
 
@@ -121,7 +123,8 @@ def simulation_document(results: pd.DataFrame, pool_effects: list[dict], *, size
             "observed": known.get("observed", {}), "analytic": known.get("analytic"),
             "monte_carlo": {"curve": points, "n_for_target": reach["n"], "n_sure": reach["n_sure"]},
         })
-    return {"kind": "simulation", "simulated": simulated, "alpha": alpha, "target": target, "sizes": list(sizes),
+    return {"kind": "simulation", "simulated": simulated, "generated": _now(), "alpha": alpha, "target": target,
+            "sizes": list(sizes),
             "assumptions": list(pw.MONTE_CARLO_ASSUMPTIONS) + list(pw.ANALYTIC_ASSUMPTIONS[1:]),
             "source": source, "effects": effects}
 
@@ -163,6 +166,12 @@ def read_power(folder: str | Path) -> dict | None:
         raise AnalysisError(f"{path}: not a readable power document ({exc}); run `navstudy power` again") from None
 
 
+def _now() -> str:
+    from datetime import UTC, datetime
+
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
 def _plain(x: object) -> object:
     if hasattr(x, "item"):
         return x.item()
@@ -175,11 +184,13 @@ def effect_label(e: dict) -> str:
     return f"{e['scenario']} / {e['metric']}: {what}"
 
 
-def terminal_table(doc: dict, tests: Sequence[str] = ("anova", "friedman", "ttest")) -> str:
-    """The power of the shown ``tests`` at each N (Monte-Carlo for a simulation, analytic for a pilot),
-    and the N reaching the target."""
+def summary_rows(doc: dict, tests: Sequence[str] = ("anova", "ttest")) -> tuple[list[str], list[list[str]]]:
+    """``(headers, rows)`` of the power summary: one row per effect of the given ``tests`` — the power at
+    each N (Monte-Carlo for a simulation, analytic for a pilot, with the pilot's N among them), the N
+    reaching the target and the observed effect. The terminal table and the report's power section."""
     sim = doc["kind"] == "simulation"
-    sizes = list(doc["sizes"])
+    pilot_n = (doc.get("source") or {}).get("n_participants")
+    sizes = list(doc["sizes"]) if sim or not pilot_n else sorted({*doc["sizes"], int(pilot_n)})
     rows = []
     for e in doc["effects"]:
         if e["test"] not in tests:
@@ -198,9 +209,14 @@ def terminal_table(doc: dict, tests: Sequence[str] = ("anova", "friedman", "ttes
             need = e["analytic"]["n_for_target"]
             need_text = DASH if need is None else str(need)
         rows.append([effect_label(e), *[_pct(pts.get(n)) for n in sizes], need_text, _size_text(e)])
-    head = ["effect", *[f"N={n}" for n in sizes], f"N for {doc['target']:g}", "observed effect" + (
-        " (pool)" if sim else "")]
-    return table(head, rows)
+    head = ["effect", *[f"N={n}" + ("*" if not sim and n == pilot_n else "") for n in sizes],
+            f"N for {doc['target']:g}", "observed effect" + (" (pool)" if sim else " (pilot)")]
+    return head, rows
+
+
+def terminal_table(doc: dict, tests: Sequence[str] = ("anova", "ttest")) -> str:
+    """:func:`summary_rows` as aligned text."""
+    return table(*summary_rows(doc, tests))
 
 
 def _size_text(e: dict) -> str:

@@ -41,6 +41,8 @@ import numpy as np
 import pandas as pd
 
 from analysis.stats.multiple import pairs
+from analysis.stats.nonparametric import friedman_of, wilcoxon_pairs_of
+from analysis.stats.posthoc import posthoc_ttests_of
 from analysis.stats.rm_anova import rm_anova_of
 from analysis.stats.tables import Design, prepare, validate_long
 from analysis.stats.transforms import apply_transform
@@ -102,6 +104,31 @@ def analysed_design(data: pd.DataFrame, *, dv: str, within: str, subject: str, t
     raw = prepare(data, dv=dv, within=within, subject=subject, levels=levels)
     tidy = apply_transform(validate_long(data, dv=dv, within=within, subject=subject), dv, transform)
     return prepare(tidy, dv=dv, within=within, subject=subject, levels=raw.levels)
+
+
+TEST_COLUMNS = ["test", "a", "b", "p", "effect"]
+
+
+def test_rows(design: Design, *, alpha: float = 0.05, wilcoxon: bool = True) -> list[list]:
+    """The p-values of the report's tests on one prepared design (analysed scale): the functions and
+    arguments of :func:`analysis.stats.summary.rm_report` — the rm-ANOVA with the automatic sphericity
+    correction (its reported p), Friedman, the Bonferroni-adjusted paired t-tests and (``wilcoxon``)
+    Wilcoxon pairs — without the descriptives and normality tests, which decide nothing. Rows
+    :data:`TEST_COLUMNS`; ``effect``: partial η², Kendall's W, the mean difference a − b.
+
+    ``wilcoxon=False`` leaves the Wilcoxon pairs out: with ties or zero differences and n ≤ 13, scipy
+    computes their exact p by a permutation test over all 2ⁿ sign flips, seconds per pair."""
+    a = rm_anova_of(design, correction="auto", alpha=alpha)
+    fr = friedman_of(design)
+    post = posthoc_ttests_of(design)
+    rows = [["anova", "", "", float(a.reported.p), float(a.np2)],
+            ["friedman", "", "", float(fr.p), float(fr.kendall_w)]]
+    rows += [["ttest", r.a, r.b, float(r.p_bonf), float(r.mean_diff)] for r in post.itertuples(index=False)]
+    if wilcoxon:
+        diffs = {(r.a, r.b): float(r.mean_diff) for r in post.itertuples(index=False)}
+        rows += [["wilcoxon", r.a, r.b, float(r.p_bonf), diffs[(r.a, r.b)]]
+                 for r in wilcoxon_pairs_of(design).itertuples(index=False)]
+    return rows
 
 
 def observed_effect(design: Design) -> ObservedEffect:

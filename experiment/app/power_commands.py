@@ -80,6 +80,9 @@ def _simulation_options(p: argparse.ArgumentParser, *, sizes: str, studies: int,
                    help="the study protocol (default ./protocols/study.toml, else the shipped one)")
     p.add_argument("--band", choices=("wilson", "beta"), default="wilson",
                    help="Monte-Carlo confidence band: Wilson (default) or Clopper–Pearson (beta)")
+    p.add_argument("--wilcoxon", action="store_true",
+                   help="also simulate the report's Wilcoxon pairs (slow: with ties and N ≤ 13 each p is an exact "
+                        "permutation test over 2^N sign flips, seconds per pair)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -145,7 +148,8 @@ def simulate(engine, spec, args: argparse.Namespace, log=print) -> dict:
     t1 = time.perf_counter()
     log(f"pool: {spec.size} participants × {spec.trials_per_participant} trials — {pool.computed} run, "
         f"{pool.cached} from the cache ({t1 - t0:.1f} s)")
-    results = simulate_studies(engine, pool, args.n, args.studies, spec.seed, batch=args.batch)
+    results = simulate_studies(engine, pool, args.n, args.studies, spec.seed, batch=args.batch,
+                               wilcoxon=args.wilcoxon)
     t2 = time.perf_counter()
     log(f"studies: {args.studies} per size × {len(args.n)} sizes analysed with the report's tests ({t2 - t1:.1f} s)")
     scenarios = [s for s, _ in spec.scenarios]
@@ -155,6 +159,7 @@ def simulate(engine, spec, args: argparse.Namespace, log=print) -> dict:
                        "operator_overrides": dict(spec.operator_overrides),
                        "protocols": {s: _sha(t) for s, t in spec.scenarios}},
               "studies": args.studies, "seed": spec.seed, "band": args.band, "where": engine.where,
+              "tests": ["anova", "friedman", "ttest", *(["wilcoxon"] if args.wilcoxon else [])],
               "seconds": {"pool": round(t1 - t0, 2), "studies": round(t2 - t1, 2)}}
     return simulation_document(results, effects, sizes=args.n, alpha=args.alpha, target=args.target,
                                band=args.band, source=source)
@@ -211,7 +216,9 @@ def cmd_power(args: argparse.Namespace) -> int:
     print(terminal_table(doc))
     how = (f"Monte-Carlo, {args.studies} studies per N" if args.simulate
            else "analytic, the pilot's effect taken as the true one")
-    print(f"(power at α = {doc['alpha']:g}; {how}; Wilcoxon pairs and the bands in {out / 'power.csv'})")
+    star = "" if args.simulate else "; * the pilot's N"
+    print(f"(power at α = {doc['alpha']:g}; {how}{star}; post hoc pairs Bonferroni-adjusted; Friedman"
+          f"{', Wilcoxon pairs' if getattr(args, 'wilcoxon', False) else ''} and the bands in {out / 'power.csv'})")
     _err("wrote " + ", ".join(str(f) for f in files))
     return 0
 

@@ -5,12 +5,14 @@ Study ``j`` of size ``n``: ``n`` distinct pool participants drawn with
 fresh Williams plan (:func:`participants.counterbalance.make_plans`, its relabelling seeded by
 ``derive_seed("plan", seed, n, j)``); their trials and ratings are the study's data (each trial gets its
 position in the plan; the simulated operator has no order effects, so the data do not depend on it). On
-it every test of the report runs exactly as ``navstudy report`` runs it
-(:func:`analysis.report.results.analyse_metric` for each scenario × metric of
-:func:`analysis.report.measures.metric_specs`): the rm-ANOVA (the p of the correction the report
-chooses), Friedman, the Bonferroni-adjusted paired t-tests and Wilcoxon pairs. One row per study × test:
-its p-value (NaN when the report could not compute it) and its effect (partial η², Kendall's W, the mean
-difference a − b on the analysed scale).
+it the report's tests run as ``navstudy report`` runs them: the same tidy data per scenario × metric of
+:func:`analysis.report.measures.metric_specs` (:func:`analysis.report.results.metric_data`), the same
+transform, and the report's test functions (:func:`analysis.stats.power.test_rows`: the rm-ANOVA with
+the p of the correction the report chooses, Friedman, the Bonferroni-adjusted paired t-tests, and with
+``wilcoxon=True`` the Wilcoxon pairs — off by default, see there why). One row per study × test: its
+p-value (NaN when the report could not compute it) and its effect (partial η², Kendall's W, the mean
+difference a − b on the analysed scale). A test compares these with
+:func:`analysis.report.results.analyse_metric` on the same study.
 
 Studies run in batches (one engine task each, cached by the pool's key, the size, the seed, the batch
 and the analysis code), so more studies later reuse the batches already done.
@@ -77,17 +79,33 @@ def form_study(pool_trials: pd.DataFrame, pool_ratings: pd.DataFrame, people: Se
     return trials.sort_values([SUBJECT, "position"]).reset_index(drop=True), ratings.reset_index(drop=True)
 
 
-def study_tests(trials: pd.DataFrame, ratings: pd.DataFrame, scenarios: Sequence[str]) -> list[list]:
-    """Rows ``[scenario, metric, test, a, b, p, effect]`` of every test the report runs on this study."""
-    from analysis.report.measures import metric_specs
-    from analysis.report.results import analyse_metric, metric_data
+def study_tests(trials: pd.DataFrame, ratings: pd.DataFrame, scenarios: Sequence[str], *,
+                wilcoxon: bool = False) -> list[list]:
+    """Rows ``[scenario, metric, test, a, b, p, effect]`` of the report's tests on this study: for each
+    scenario × metric of the report, its tidy data (:func:`analysis.report.results.metric_data`) on the
+    report's analysed scale, :func:`analysis.stats.power.test_rows` (NaN p for every test when the
+    report could not compute them: no data, too few participants, no variance)."""
+    from analysis.errors import AnalysisError
+    from analysis.report.measures import ALPHA, metric_specs
+    from analysis.report.results import metric_data
+    from analysis.report.trial_table import condition_order
+    from analysis.stats.power import analysed_design, test_rows
 
     q = questionnaires_of(ratings)
+    levels = condition_order(trials[WITHIN].unique())
     rows: list[list] = []
     for scenario in scenarios:
         for spec in metric_specs(scenario, trials):
-            rep = analyse_metric(spec, metric_data(spec, scenario, trials, q))
-            rows += [[scenario, spec.name, *r] for r in _test_rows(rep, trials[WITHIN].unique())]
+            data = metric_data(spec, scenario, trials, q)
+            try:
+                if data.empty:
+                    raise AnalysisError("no data")
+                design = analysed_design(data, dv=spec.name, within=WITHIN, subject=SUBJECT,
+                                         transform=spec.transform, levels=condition_order(data[WITHIN]))
+                tests = test_rows(design, alpha=ALPHA, wilcoxon=wilcoxon)
+            except AnalysisError:
+                tests = _undefined(levels, wilcoxon)
+            rows += [[scenario, spec.name, *r] for r in tests]
     return rows
 
 
@@ -98,43 +116,29 @@ def questionnaires_of(ratings: pd.DataFrame):
     return Questionnaires(ratings.assign(simulated=True), pd.DataFrame(columns=[SUBJECT, "scenario", WITHIN]))
 
 
-def _test_rows(rep: dict, conditions: Sequence[str]) -> list[list]:
-    """``[test, a, b, p, effect]`` of one report_dict (NaN p for every test when it has an error)."""
+def _undefined(levels: Sequence[str], wilcoxon: bool) -> list[list]:
+    from analysis.stats.multiple import pairs
+
     nan = math.nan
-    if "error" in rep:
-        from analysis.report.trial_table import condition_order
-        from analysis.stats.multiple import pairs
-
-        levels = condition_order(conditions)
-        return ([["anova", "", "", nan, nan], ["friedman", "", "", nan, nan]]
-                + [[t, a, b, nan, nan] for t in ("ttest", "wilcoxon") for a, b in pairs(levels)])
-    a, fr = rep["anova"], rep["friedman"]
-    rows = [["anova", "", "", _f(a["reported"]["p"]), _f(a["np2"])],
-            ["friedman", "", "", _f(fr["p"]), _f(fr["kendall_w"])]]
-    rows += [["ttest", r["a"], r["b"], _f(r["p_bonf"]), _f(r["mean_diff"])] for r in rep["posthoc"]]
-    diffs = {(r["a"], r["b"]): _f(r["mean_diff"]) for r in rep["posthoc"]}
-    rows += [["wilcoxon", r["a"], r["b"], _f(r["p_bonf"]), diffs.get((r["a"], r["b"]), nan)] for r in rep["wilcoxon"]]
-    return rows
-
-
-def _f(x: object) -> float:
-    return math.nan if x is None else float(x)
+    tests = ("ttest", "wilcoxon") if wilcoxon else ("ttest",)
+    return ([["anova", "", "", nan, nan], ["friedman", "", "", nan, nan]]
+            + [[t, a, b, nan, nan] for t in tests for a, b in pairs(levels)])
 
 
 def studies_batch(pool_trials: pd.DataFrame, pool_ratings: pd.DataFrame, people: Sequence[str],
                   scenarios: Sequence[str], conditions: Sequence[str], n: int, seed: int, start: int,
-                  stop: int) -> list[list]:
+                  stop: int, wilcoxon: bool = False) -> list[list]:
     """Studies ``start … stop-1`` of size ``n``: rows :data:`COLUMNS` (one engine task)."""
     rows: list[list] = []
     for j in range(start, stop):
         members, plan_seed = draw_study(len(people), n, seed, j)
         trials, ratings = form_study(pool_trials, pool_ratings, people, members, scenarios, conditions, plan_seed)
-        rows += [[j, *r] for r in study_tests(trials, ratings, scenarios)]
+        rows += [[j, *r] for r in study_tests(trials, ratings, scenarios, wilcoxon=wilcoxon)]
     return rows
 
 
 def simulate_studies(engine: Engine, pool: Pool, sizes: Sequence[int], studies: int, seed: int,
-                     batch: int = BATCH) -> pd.DataFrame:
+                     batch: int = BATCH, wilcoxon: bool = False) -> pd.DataFrame:
     """Every study of every size (cached batches), as one table: ``n`` + :data:`COLUMNS`."""
     spec = pool.spec
     people = list(dict.fromkeys(pool.trials[SUBJECT]))
@@ -144,9 +148,11 @@ def simulate_studies(engine: Engine, pool: Pool, sizes: Sequence[int], studies: 
     for n in sizes:
         for start, stop in chunks(studies, batch):
             key = content_key(STUDIES_KIND, {"pool": spec.key, "pool_size": spec.size, "n": int(n), "seed": int(seed),
-                                             "start": start, "stop": stop, "analysis": analysis_build()})
+                                             "start": start, "stop": stop, "wilcoxon": wilcoxon,
+                                             "analysis": analysis_build()})
             jobs.append(Job(key, studies_batch, (trials, pool.ratings, people, scenarios, list(spec.conditions),
-                                                 int(n), int(seed), start, stop), f"N = {n}, studies {start}–{stop}"))
+                                                 int(n), int(seed), start, stop, wilcoxon),
+                           f"N = {n}, studies {start}–{stop}"))
             sizes_of.append(int(n))
     out = engine.run(STUDIES_KIND, jobs, desc="simulated studies")
     frames = [pd.DataFrame(rows, columns=COLUMNS).assign(n=n) for rows, n in zip(out, sizes_of, strict=True)]

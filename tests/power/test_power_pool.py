@@ -69,27 +69,36 @@ def test_a_study_takes_distinct_participants_in_a_fresh_williams_plan(pool):
     assert len(ratings) == 4 * 8
 
 
-def test_study_tests_are_the_reports_tests(pool):
+def _p(x):
+    return math.nan if x is None else x
+
+
+def test_study_tests_give_the_reports_p_values(pool):
     p = pool[0]
     people = list(dict.fromkeys(p.trials["participant"]))
     scenarios = [s for s, _ in p.spec.scenarios]
     members, plan_seed = draw_study(len(people), 5, 3, 0)
     trials, ratings = form_study(p.trials, p.ratings, people, members, scenarios, list(p.spec.conditions), plan_seed)
-    rows = pd.DataFrame(study_tests(trials, ratings, scenarios),
+    rows = pd.DataFrame(study_tests(trials, ratings, scenarios, wilcoxon=True),
                         columns=["scenario", "metric", "test", "a", "b", "p", "effect"])
+    lean = pd.DataFrame(study_tests(trials, ratings, scenarios), columns=rows.columns)
+    assert set(lean["test"]) == {"anova", "friedman", "ttest"}
     q = questionnaires_of(ratings)
+    computed = 0
     for s in scenarios:
         for spec in metric_specs(s, trials):
             mine = rows[(rows.scenario == s) & (rows.metric == spec.name)]
             assert list(mine["test"]) == ["anova", "friedman"] + ["ttest"] * 6 + ["wilcoxon"] * 6
-            rep = analyse_metric(spec, metric_data(spec, s, trials, q))
-            p_anova = mine.loc[mine.test == "anova", "p"].item()
+            rep = analyse_metric(spec, metric_data(spec, s, trials, q))  # what `navstudy report` prints
             if "error" in rep:
-                assert math.isnan(p_anova) and mine["p"].isna().all()
-            else:
-                assert p_anova == rep["anova"]["reported"]["p"]
-                expected = [math.nan if r["p_bonf"] is None else r["p_bonf"] for r in rep["posthoc"]]
-                assert mine.loc[mine.test == "ttest", "p"].tolist() == pytest.approx(expected, nan_ok=True, rel=0)
+                assert mine["p"].isna().all()
+                continue
+            computed += 1
+            expected = [rep["anova"]["reported"]["p"], rep["friedman"]["p"]]
+            expected += [_p(r["p_bonf"]) for r in rep["posthoc"]] + [_p(r["p_bonf"]) for r in rep["wilcoxon"]]
+            assert mine["p"].tolist() == pytest.approx([_p(x) for x in expected], rel=1e-12, nan_ok=True)
+            assert mine.loc[mine.test == "anova", "effect"].item() == pytest.approx(rep["anova"]["np2"], rel=1e-12)
+    assert computed >= 3
 
 
 def test_simulated_studies_are_cached_in_batches(pool):
