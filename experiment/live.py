@@ -65,9 +65,13 @@ class LiveLoop:
     """Paces a trial loop of step ``dt`` to the wall clock for ``device`` (module docstring)."""
 
     def __init__(self, dt: float, device, *, prompt: Prompt | None = None,
-                 clock: Callable[[], float] = time.perf_counter, report_every_s: float = 1.0):
+                 clock: Callable[[], float] = time.perf_counter, report_every_s: float = 1.0,
+                 checkpoint: Callable[[Callable[[], None] | None], float] | None = None):
         self.dt = float(dt)
         self.device = device
+        # the station's pause/abort (experiment.station TrialLink.checkpoint): blocks while paused, returns
+        # the seconds spent paused, raises TrialAborted on abort
+        self.checkpoint = checkpoint
         self.prompt = prompt or input
         self.clock = clock
         self.every = max(1, int(round(report_every_s / self.dt)))
@@ -126,10 +130,13 @@ class LiveLoop:
         began = self.clock()
         if self._ask(t) == "abort":
             raise TrialAborted(f"the experimenter aborted the trial at t = {t:.3f} s (Ctrl-C, then abort)")
+        self._resumed(self.clock() - began)
+
+    def _resumed(self, seconds: float) -> None:
         resume = getattr(self.device, "resume", None)
         if callable(resume):
             resume()
-        self.paused_s += self.clock() - began
+        self.paused_s += seconds
         self._wall0 = self._last_start = None  # re-base: the pause is neither lateness nor jitter
 
     # -- pacing ------------------------------------------------------------------------------------
@@ -138,6 +145,10 @@ class LiveLoop:
         """Wait for step ``k`` (``k`` steps done, simulated time ``t``); pause if Ctrl-C was pressed."""
         if self._interrupted.is_set():
             self._pause(t)
+        if self.checkpoint is not None:
+            paused = self.checkpoint(getattr(self.device, "pause", None))
+            if paused > 0:
+                self._resumed(paused)
         now = self.clock()
         if self._wall0 is None:
             self._wall0 = now - k * self.dt

@@ -41,6 +41,7 @@ from experiment.control.ekf import lambda_min_information
 from experiment.devices.base import DeviceDataError, DeviceFaultError, InputDevice, TrialAborted
 from experiment.live import LiveLoop
 from experiment.log import format as lf
+from experiment.log import metrics
 from experiment.log.writer import TrialWriter
 from experiment.operators.model import Observation
 from experiment.protocol import Protocol
@@ -126,20 +127,33 @@ def _scene(t_ns, protocol, scenario_state, ctrl, state, usr, arrow, full: bool) 
 
 @dataclass
 class _Tally:
-    """The running sums behind the outcome's metrics."""
+    """The per-step columns behind the outcome's metrics (computed by :mod:`experiment.log.metrics`, the
+    same functions that recompute them from the log)."""
 
     lam: np.ndarray
     lam_start: float = float("nan")  # λ_min(P⁻¹) of the prior: the outcome's value when no step was taken
-    err_sum: float = 0.0
-    effort: float = 0.0
-    path_len: float = 0.0
+    true_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    est_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    u_h: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
-    def add(self, k: int, state, u_h: np.ndarray, true_prev: np.ndarray, dt: float) -> None:
+    @classmethod
+    def for_steps(cls, n: int, lam_start: float) -> _Tally:
+        return cls(np.empty(n), lam_start, np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)))
+
+    def add(self, k: int, state, u_h: np.ndarray) -> None:
         self.lam[k - 1] = lambda_min_information(state.ekf.P)
-        self.err_sum += float(np.hypot(*(state.q_true[:2] - state.ekf.q[:2])))
-        self.effort += float(np.hypot(*u_h)) * dt
-        if k > 1:  # between logged poses (the first logged pose is after step 1), as the analysis measures it
-            self.path_len += float(np.hypot(*(state.q_true[:2] - true_prev[:2])))
+        self.true_xy[k - 1] = state.q_true[:2]
+        self.est_xy[k - 1] = state.ekf.q[:2]
+        self.u_h[k - 1] = u_h
+
+    def metrics(self, k: int, dt: float) -> dict:
+        """The outcome's estimation and motion metrics over the first ``k`` steps."""
+        return {
+            "lambda_min_info_mean": float(self.lam[:k].mean()) if k else self.lam_start,
+            "estimation_error_mean_m": metrics.mean_estimation_error(self.true_xy[:k], self.est_xy[:k]) if k else 0.0,
+            "path_length_m": metrics.path_length(self.true_xy[:k]),
+            "operator_effort": metrics.operator_effort(self.u_h[:k], np.full(k, dt)),
+        }
 
 
 def _outcome(protocol: Protocol, condition: Condition, scen, k: int, dt: float, tally: _Tally, ended_by: str,
@@ -155,10 +169,7 @@ def _outcome(protocol: Protocol, condition: Condition, scen, k: int, dt: float, 
         "time_limit_s": protocol.time_limit,
         "completion_time_normalized": min(ct / protocol.time_limit, 1.0),
         "duration_s": k * dt,
-        "lambda_min_info_mean": float(tally.lam[:k].mean()) if k else tally.lam_start,
-        "estimation_error_mean_m": tally.err_sum / max(k, 1),
-        "path_length_m": tally.path_len,
-        "operator_effort": tally.effort,
+        **tally.metrics(k, dt),
     }
     outcome.update(scen.outcome())
     return outcome
@@ -223,6 +234,7 @@ def run_trial(
     wall_clock_start: str | None = None,
     fsync: bool = True,
     pause_prompt: Callable[[str], str] | None = None,
+    station=None,
 ) -> TrialResult:
     """Run one trial; write it to ``out`` (an ``.mcap`` path, never overwritten) when given.
 
@@ -234,9 +246,176 @@ def run_trial(
     """
     try:
         return _run_trial(protocol, condition, seed, device, out=out, info=info, progress=progress,
-                          wall_clock_start=wall_clock_start, fsync=fsync, pause_prompt=pause_prompt)
+                          wall_clock_start=wall_clock_start, fsync=fsync, pause_prompt=pause_prompt,
+                          station=station)
     finally:
         device.close()  # force off, whatever happened (closing twice is harmless)
+
+
+@dataclass(frozen=True)
+class _Rates:
+    """How often the low-rate topics are written, in control steps."""
+
+    n_max: int
+    path_every: int
+    scene_every: int
+    static_every: int  # markers and tiles in full (for late joiners)
+
+    @classmethod
+    def of(cls, protocol: Protocol, dt: float) -> _Rates:
+        scene_every = max(1, int(round(1.0 / (protocol.recording.scene_hz * dt))))
+        return cls(int(round(protocol.time_limit / dt)), max(1, int(round(1.0 / (protocol.recording.path_hz * dt)))),
+                   scene_every, max(scene_every, int(round(10.0 / dt))))
+
+
+def _open_writer(protocol: Protocol, condition: Condition, seed: int, device: InputDevice, out: Path | None,
+                 info: TrialInfo, wall_clock_start: str | None, fsync: bool) -> TrialWriter | None:
+    if out is None:
+        return None
+    md = lf.trial_metadata(
+        pseudonym=info.pseudonym, scenario=protocol.scenario, condition=condition.name, seed=int(seed),
+        attempt=info.attempt, operator=device.name, protocol_toml=protocol.text,
+        software_version=build_id(), time_limit_s=protocol.time_limit, wall_clock_start=wall_clock_start,
+        counterfactual_of=info.counterfactual_of,
+    )
+    return TrialWriter(Path(out), md, fsync=fsync)
+
+
+class _Loop:
+    """One trial's state between steps: the controller and the world, the scenario, the log, the tally."""
+
+    def __init__(self, protocol: Protocol, condition: Condition, seed: int, device: InputDevice,
+                 writer: TrialWriter | None, station, pause_prompt) -> None:
+        self.protocol, self.condition, self.device, self.writer, self.station = (
+            protocol, condition, device, writer, station)
+        self.ctrl = Controller(controller_config(protocol))
+        self.plant = plant_config(protocol)
+        self.dt = self.plant.dt
+        self.rng = np.random.default_rng(int(seed))
+        self.state = initial_state(self.ctrl, self.plant)
+        self.scen = make_state(protocol)
+        self.rates = _Rates.of(protocol, self.dt)
+        # the outputs before the first step (dt = 0: nothing moves) give the first observation
+        _, out0 = self.ctrl.step(self.state.ctrl, self.state.ekf.q, self.state.ekf.P, np.zeros(2), 0.0, condition)
+        self.usr = out0.usr
+        self.arrow, self.force = rendered_feedback(protocol, condition, out0.feedback)
+        self.tally = _Tally.for_steps(self.rates.n_max, lambda_min_information(self.state.ekf.P))
+        checkpoint = station.checkpoint if station is not None else None
+        self.live = LiveLoop(self.dt, device, prompt=pause_prompt, checkpoint=checkpoint) if device.paced else None
+        self.k = 0
+        self.ended_by, self.completion = "time_limit", None
+
+    @property
+    def t_ns(self) -> int:
+        return int(round(self.state.t * 1e9))
+
+    def write_start(self) -> None:
+        w, protocol = self.writer, self.protocol
+        if w is None:
+            return
+        w.write(lf.TOPIC_TASK_EVENTS, 0, lf.task_event("trial_started", by=""))
+        w.write(lf.TOPIC_EVENTS, 0, lf.log_message(0, "INFO", f"trial started: {protocol.scenario}, "
+                                                   f"condition {self.condition.name}", "trial"))
+        w.write(lf.TOPIC_SCENE, 0, _scene(0, protocol, self.scen, self.ctrl, self.state, self.usr, self.arrow, True))
+
+    def observe(self) -> Observation:
+        """What the participant sees now (and the station's pages, when there is one)."""
+        s = self.state
+        obs = Observation.build(s.t, self.dt, s.ekf.q.copy(), self.usr, self.ctrl.path_samples(s.ctrl),
+                                self.scen.display(), self.arrow, self.force)
+        if self.station is not None:
+            lam = self.tally.lam[self.k - 1] if self.k else self.tally.lam_start
+            self.station.publish(obs, true_pose=s.q_true, lambda_min=lam,
+                                 real_tiles=getattr(self.scen, "visited_real", None))
+        return obs
+
+    def read(self, obs: Observation):
+        cmd = self.device.read(obs)
+        u_h = np.asarray(cmd.u_h, dtype=float)
+        if u_h.shape != (2,) or not np.all(np.isfinite(u_h)):
+            raise DeviceDataError(f"device {self.device.name!r} gave the command u_h = {u_h.tolist()!r} at t = "
+                                  f"{self.state.t:.3f} s: expected two finite numbers (m/s)", device=self.device.name)
+        return cmd, u_h
+
+    def advance(self, u_h: np.ndarray) -> list:
+        """One control step (eq. (6) for the robot, the EKF, the controller); the scenario's events."""
+        s = self.state
+        true_prev, est_prev = s.q_true.copy(), s.ekf.q.copy()
+        advance(self.ctrl, self.plant, s, u_h, self.condition, self.rng)
+        self.k += 1
+        o = s.last_output
+        self.usr = o.usr
+        self.arrow, self.force = rendered_feedback(self.protocol, self.condition, o.feedback)
+        if self.force is not None:
+            self.device.render_force(self.force)
+        if self.live is not None:
+            self.live.after_step()
+        events = self.scen.step(s.t, true_prev[:2], s.q_true[:2], est_prev[:2], s.ekf.q[:2])
+        self.tally.add(self.k, s, u_h)
+        return events
+
+    def record(self, u_h: np.ndarray, shown_force: np.ndarray, ended: bool, events: list) -> None:
+        w, k, r = self.writer, self.k, self.rates
+        if w is None:
+            return
+        t_ns = self.t_ns
+        _write_step(w, t_ns, self.state, self.ctrl, self.condition, self.tally.lam[k - 1], u_h, self.device.name,
+                    shown_force, ended)
+        if k % r.path_every == 0:
+            ctrl_state = self.state.ctrl
+            w.write(lf.TOPIC_PATH, t_ns, lf.path(ctrl_state.control_points, self.ctrl.path_samples(ctrl_state)))
+        if k % r.scene_every == 0 or events:
+            w.write(lf.TOPIC_SCENE, t_ns, _scene(t_ns, self.protocol, self.scen, self.ctrl, self.state, self.usr,
+                                                 self.arrow, k % r.static_every == 0))
+        _write_events(w, t_ns, events)
+        if self.live is not None and self.live.report_due(k):
+            w.write(lf.TOPIC_LIVE_TIMING, t_ns, self.live.report())
+
+    def done(self, ended: bool) -> bool:
+        """True when the scenario is done (the switches) or the operator ended a scenario that allows it."""
+        if self.scen.completed:
+            self.ended_by, self.completion = "completed", self.scen.completion_time
+            return True
+        if ended and self.scen.operator_may_end:
+            self.scen.end(self.state.t)
+            self.ended_by, self.completion = "operator", self.state.t
+            if self.writer is not None:
+                self.writer.write(lf.TOPIC_TASK_EVENTS, self.t_ns, lf.task_event("operator_ended", by="operator"))
+            return True
+        return False
+
+    def run_steps(self, progress: Callable[[float, float], None] | None) -> None:
+        limit = self.protocol.time_limit
+        while self.k < self.rates.n_max:
+            if self.live is not None:
+                self.live.before_step(self.k, self.state.t)
+            cmd, u_h = self.read(self.observe())
+            shown_force = np.zeros(2) if self.force is None else self.force
+            events = self.advance(u_h)
+            self.record(u_h, shown_force, cmd.ended, events)
+            if progress is not None and self.k % 200 == 0:
+                progress(self.state.t, limit)
+            if self.done(cmd.ended):
+                break
+
+    def outcome(self, ended_by: str, completion: float | None) -> dict:
+        self.scen.finish()
+        return _outcome(self.protocol, self.condition, self.scen, self.k, self.dt, self.tally, ended_by, completion)
+
+    def finish(self) -> tuple[dict, Path | None]:
+        """The trial ended normally: the closing messages, the file closed (renamed from .partial)."""
+        w = self.writer
+        t_ns = int(round(self.k * self.dt * 1e9))
+        if self.ended_by == "time_limit" and w is not None:
+            w.write(lf.TOPIC_TASK_EVENTS, t_ns, lf.task_event("time_limit", by=""))
+        outcome = self.outcome(self.ended_by, self.completion)
+        if w is None:
+            return outcome, None
+        if self.live is not None:
+            w.write(lf.TOPIC_LIVE_TIMING, t_ns, self.live.report())
+        w.write(lf.TOPIC_OUTCOME, t_ns, outcome)
+        w.write(lf.TOPIC_EVENTS, t_ns, lf.log_message(t_ns, "INFO", f"trial ended: {self.ended_by}", "trial"))
+        return outcome, w.close()
 
 
 def _run_trial(
@@ -251,117 +430,26 @@ def _run_trial(
     wall_clock_start: str | None = None,
     fsync: bool = True,
     pause_prompt: Callable[[str], str] | None = None,
+    station=None,
 ) -> TrialResult:
     """:func:`run_trial` without the guarantee that the device is closed."""
     condition = get_condition(condition) if isinstance(condition, str) else condition
-    ctrl = Controller(controller_config(protocol))
-    plant = plant_config(protocol)
-    dt = plant.dt
-    rng = np.random.default_rng(int(seed))
-    state = initial_state(ctrl, plant)
-    scen = make_state(protocol)
-    n_max = int(round(protocol.time_limit / dt))
-    path_every = max(1, int(round(1.0 / (protocol.recording.path_hz * dt))))
-    scene_every = max(1, int(round(1.0 / (protocol.recording.scene_hz * dt))))
-    static_every = max(scene_every, int(round(10.0 / dt)))  # markers and tiles every 10 s (late joiners)
-    # the outputs before the first step (dt = 0: nothing moves) give the first observation
-    _, out0 = ctrl.step(state.ctrl, state.ekf.q, state.ekf.P, np.zeros(2), 0.0, condition)
-    usr, feedback = out0.usr, out0.feedback
-    arrow, force = rendered_feedback(protocol, condition, feedback)
-    writer = None
-    if out is not None:
-        md = lf.trial_metadata(
-            pseudonym=info.pseudonym, scenario=protocol.scenario, condition=condition.name, seed=int(seed),
-            attempt=info.attempt, operator=device.name, protocol_toml=protocol.text,
-            software_version=build_id(), time_limit_s=protocol.time_limit, wall_clock_start=wall_clock_start,
-            counterfactual_of=info.counterfactual_of,
-        )
-        writer = TrialWriter(Path(out), md, fsync=fsync)
-    tally = _Tally(np.empty(n_max), lambda_min_information(state.ekf.P))
-    ended_by = "time_limit"
-    completion = None
-    live = LiveLoop(dt, device, prompt=pause_prompt) if device.paced else None
+    writer = _open_writer(protocol, condition, seed, device, out, info, wall_clock_start, fsync)
+    loop = _Loop(protocol, condition, seed, device, writer, station, pause_prompt)
     wall0 = time.perf_counter()
-    k = 0
     try:
-        with live if live is not None else contextlib.nullcontext():
-            if writer is not None:
-                writer.write(lf.TOPIC_TASK_EVENTS, 0, lf.task_event("trial_started", by=""))
-                writer.write(lf.TOPIC_EVENTS, 0, lf.log_message(0, "INFO", f"trial started: {protocol.scenario}, "
-                                                                f"condition {condition.name}", "trial"))
-                writer.write(lf.TOPIC_SCENE, 0, _scene(0, protocol, scen, ctrl, state, usr, arrow, True))
-            while k < n_max:
-                if live is not None:
-                    live.before_step(k, state.t)
-                obs = Observation.build(state.t, dt, state.ekf.q.copy(), usr, ctrl.path_samples(state.ctrl),
-                                        scen.display(), arrow, force)
-                cmd = device.read(obs)
-                u_h = np.asarray(cmd.u_h, dtype=float)
-                if u_h.shape != (2,) or not np.all(np.isfinite(u_h)):
-                    raise DeviceDataError(f"device {device.name!r} gave the command u_h = {u_h.tolist()!r} at t = "
-                                          f"{state.t:.3f} s: expected two finite numbers (m/s)", device=device.name)
-                shown_force = np.zeros(2) if force is None else force
-                true_prev, est_prev = state.q_true.copy(), state.ekf.q.copy()
-                advance(ctrl, plant, state, u_h, condition, rng)
-                k += 1
-                o = state.last_output
-                usr, feedback = o.usr, o.feedback
-                arrow, force = rendered_feedback(protocol, condition, feedback)
-                if force is not None:
-                    device.render_force(force)
-                if live is not None:
-                    live.after_step()
-                events = scen.step(state.t, true_prev[:2], state.q_true[:2], est_prev[:2], state.ekf.q[:2])
-                tally.add(k, state, u_h, true_prev, dt)
-                t_ns = int(round(state.t * 1e9))
-                if writer is not None:
-                    _write_step(writer, t_ns, state, ctrl, condition, tally.lam[k - 1], u_h, device.name,
-                                shown_force, cmd.ended)
-                    if k % path_every == 0:
-                        writer.write(lf.TOPIC_PATH, t_ns, lf.path(state.ctrl.control_points,
-                                                                  ctrl.path_samples(state.ctrl)))
-                    if k % scene_every == 0 or events:
-                        writer.write(lf.TOPIC_SCENE, t_ns, _scene(t_ns, protocol, scen, ctrl, state, usr, arrow,
-                                                                  k % static_every == 0))
-                    _write_events(writer, t_ns, events)
-                    if live is not None and live.report_due(k):
-                        writer.write(lf.TOPIC_LIVE_TIMING, t_ns, live.report())
-                if progress is not None and k % 200 == 0:
-                    progress(state.t, protocol.time_limit)
-                if scen.completed:
-                    ended_by, completion = "completed", scen.completion_time
-                    break
-                if cmd.ended and scen.operator_may_end:
-                    scen.end(state.t)
-                    ended_by, completion = "operator", state.t
-                    if writer is not None:
-                        writer.write(lf.TOPIC_TASK_EVENTS, t_ns, lf.task_event("operator_ended", by="operator"))
-                    break
+        with loop.live if loop.live is not None else contextlib.nullcontext():
+            loop.write_start()
+            loop.run_steps(progress)
             _end_device(device)
-        scen.finish()
-        duration = k * dt
-        t_ns = int(round(duration * 1e9))
-        if ended_by == "time_limit" and writer is not None:
-            writer.write(lf.TOPIC_TASK_EVENTS, t_ns, lf.task_event("time_limit", by=""))
-        outcome = _outcome(protocol, condition, scen, k, dt, tally, ended_by, completion)
-        if writer is not None:
-            if live is not None:
-                writer.write(lf.TOPIC_LIVE_TIMING, t_ns, live.report())
-            writer.write(lf.TOPIC_OUTCOME, t_ns, outcome)
-            writer.write(lf.TOPIC_EVENTS, t_ns, lf.log_message(t_ns, "INFO", f"trial ended: {ended_by}", "trial"))
-            final = writer.close()
-        else:
-            final = None
+        outcome, final = loop.finish()
     except (DeviceFaultError, TrialAborted) as exc:
-        def stopped(kind: str) -> dict:
-            scen.finish()
-            return _outcome(protocol, condition, scen, k, dt, tally, kind, None)
-
-        _mark_stopped(writer, exc, stopped, int(round(k * dt * 1e9)), live)
+        _mark_stopped(writer, exc, lambda kind: loop.outcome(kind, None), int(round(loop.k * loop.dt * 1e9)),
+                      loop.live)
         raise
     except BaseException as exc:
         if writer is not None:
             writer.abort(f"{type(exc).__name__}: {exc}")
         raise
-    timing = live.summary() if live is not None else None
-    return TrialResult(outcome, final, k, time.perf_counter() - wall0, tally.lam[:k].copy(), timing)
+    timing = loop.live.summary() if loop.live is not None else None
+    return TrialResult(outcome, final, loop.k, time.perf_counter() - wall0, loop.tally.lam[:loop.k].copy(), timing)

@@ -235,6 +235,33 @@ class TrialMetrics:
     cut_short: bool = False
 
 
+def running_sum(values: np.ndarray) -> float:
+    """Σ of ``values`` added one after the other, in order: the trial loop's accumulation, so that its
+    outcome and the metrics recomputed from its log are the same function of the same numbers."""
+    total = 0.0
+    for x in np.asarray(values, dtype=float).ravel().tolist():
+        total += x
+    return total
+
+
+def mean_estimation_error(true_xy: np.ndarray, est_xy: np.ndarray) -> float:
+    """``estimation_error_mean_m``: the mean of ‖true − estimated position‖ over the steps (NaN for none)."""
+    err = np.hypot(*(np.asarray(true_xy, float) - np.asarray(est_xy, float)).reshape(-1, 2).T)
+    return running_sum(err) / err.size if err.size else math.nan
+
+
+def path_length(true_xy: np.ndarray) -> float:
+    """``path_length_m``: Σ ‖Δ true position‖ between consecutive steps (0 for fewer than two)."""
+    xy = np.asarray(true_xy, float).reshape(-1, 2)
+    return running_sum(np.hypot(*np.diff(xy, axis=0).T)) if len(xy) > 1 else 0.0
+
+
+def operator_effort(u_h: np.ndarray, step_s: np.ndarray) -> float:
+    """``operator_effort``: ∫‖u_h‖ dt with each command held for its step, Σ ‖u_h,k‖ Δt_k."""
+    u = np.asarray(u_h, float).reshape(-1, 2)
+    return running_sum(np.hypot(u[:, 0], u[:, 1]) * np.asarray(step_s, float))
+
+
 def compute_metrics(log: LogData) -> TrialMetrics:
     """Recompute a trial's metrics from its messages (definitions: module docstring)."""
     md = log.metadata
@@ -243,64 +270,17 @@ def compute_metrics(log: LogData) -> TrialMetrics:
     notes: list[str] = []
     if kind == "unknown":
         notes.append(f"unknown scenario {scenario!r}: switches and tiles both counted, either may end it")
-    cov = log.topic(lf.TOPIC_COVARIANCE)
-    truth = log.topic(lf.TOPIC_TRUTH_POSE)
-    est = log.topic(lf.TOPIC_ESTIMATE_POSE)
     cmd = log.topic(lf.TOPIC_OPERATOR_COMMAND)
-    events = Events.of(log.topic(lf.TOPIC_TASK_EVENTS))
     outcome_topic = log.topic(lf.TOPIC_OUTCOME)
     outcome = outcome_topic.payloads[-1] if len(outcome_topic) else None
-    step = _step(cov, truth, est, cmd)
+    step = _step(log.topic(lf.TOPIC_COVARIANCE), log.topic(lf.TOPIC_TRUTH_POSE), log.topic(lf.TOPIC_ESTIMATE_POSE),
+                 cmd)
     v: dict[str, float] = dict.fromkeys(METRICS, math.nan)
-
-    limit = _float(md, "time_limit_s")
-    if limit is None and outcome is not None and isinstance(outcome.get("time_limit_s"), int | float):
-        limit = float(outcome["time_limit_s"])
-        notes.append("no time_limit_s in the metadata: took the one of /trial/outcome")
-    if limit is None or limit <= 0:
-        limit = DEFAULT_TIME_LIMITS.get(kind, math.nan)
-        notes.append(f"no usable time limit in the log: used the paper's {limit:g} s")
-
-    # --- what ended the trial
-    layout = protocol_layout(md.get("protocol_toml", ""), scenario)
-    done_t: float | None = None
-    ended_by = "time_limit"
-    if kind in ("power_grid", "unknown"):
-        m = events.mask("switch_activated") & ~events.mask("switch_activated", "estimated")  # the real robot's
-        n_sw = len(layout.switches) if layout.switches is not None else DEFAULT_SWITCHES
-        idx, t = events.index[m], events.t[m]
-        first = np.unique(idx, return_index=True)[1]
-        v["switches_activated"] = float(first.size)
-        if first.size >= n_sw:
-            done_t = float(np.sort(t[first])[n_sw - 1])
-            ended_by = "completed"
-        if kind == "power_grid" and any(events.mask("operator_ended")):
-            notes.append("an operator_ended event in scenario #1 (which only the switches or the limit end)")
-    if kind in ("monitoring", "unknown"):
-        for who, col in (("real", "tiles_real"), ("estimated", "tiles_estimated")):
-            m = events.mask("tile_visited", who)
-            v[col] = float(np.unique(events.index[m]).size)
-        v["tile_difference"] = v["tiles_estimated"] - v["tiles_real"]
-        m = events.mask("operator_ended")
-        t_end = float(events.t[m].min()) if m.any() else None
-        if t_end is None and len(cmd):
-            ended = np.fromiter((bool(p.get("ended", False)) for p in cmd.payloads), bool, len(cmd))
-            if ended.any():
-                t_end = float(cmd.times[int(np.argmax(ended))]) / 1e9
-                notes.append("no operator_ended event: took the /operator/command step with ended = true")
-        if t_end is not None and (done_t is None or t_end < done_t):
-            done_t, ended_by = t_end, "operator"
-    if done_t is not None and any(events.mask("time_limit")):
-        t_lim = float(events.t[events.mask("time_limit")].min())
-        if t_lim < done_t:
-            done_t, ended_by = None, "time_limit"
-    if done_t is not None and done_t > limit + (step if math.isfinite(step) else 0.0) + 1e-9:
-        notes.append(f"the task was done at {done_t:.3f} s, after the time limit ({limit:g} s): counted as the limit")
-        done_t, ended_by = None, "time_limit"
+    limit = _time_limit(md, kind, outcome, notes)
+    done_t, ended_by = _task_end(log, kind, scenario, step, limit, v, notes)
     completed = done_t is not None
     v["completion_time_s"] = min(done_t, limit) if completed else limit
     v["completion_time_normalized"] = v["completion_time_s"] / limit if limit > 0 else math.nan
-
     last = max((int(t.times[-1]) for t in log.topics.values() if len(t)), default=0) / 1e9
     cut_short = not completed and (
         not math.isfinite(limit) or last < limit - 1.5 * (step if math.isfinite(step) else 0.0) - 1e-9
@@ -309,64 +289,128 @@ def compute_metrics(log: LogData) -> TrialMetrics:
         notes.append(f"the log ends at {last:.3f} s with no done event and no known time limit: cut or not is unknown")
     elif cut_short:
         notes.append(f"the log ends at {last:.3f} s, before the time limit ({limit:g} s), with no done event")
-
-    # --- estimation quality
-    if len(cov):
-        lam = np.fromiter((float(p["lambda_min_info"]) for p in cov.payloads), float, len(cov))
-        v["lambda_min_info_mean"] = float(lam.mean())
-        try:
-            P = np.array([p["P"] for p in cov.payloads], dtype=float).reshape(-1, 3, 3)
-            eig = np.linalg.eigvalsh(0.5 * (P + P.transpose(0, 2, 1)))
-            from_p = 1.0 / eig[:, -1]
-            bad = ~np.isclose(lam, from_p, rtol=1e-6, atol=1e-12)
-            if bad.any():
-                i = int(np.argmax(bad))
-                notes.append(
-                    f"lambda_min_info disagrees with 1/λ_max(P) at {int(bad.sum())} of {lam.size} steps "
-                    f"(first at {cov.times[i] / 1e9:.3f} s: {lam[i]:.6g} vs {from_p[i]:.6g}); "
-                    "the logged values are used"
-                )
-        except (KeyError, ValueError, TypeError, np.linalg.LinAlgError) as exc:
-            notes.append(f"the logged P could not be checked ({type(exc).__name__}: {exc})")
-    else:
-        notes.append(f"no {lf.TOPIC_COVARIANCE} messages: lambda_min_info_mean is missing")
-    if len(truth) and len(est):
-        pt, pe = pose_positions(truth), pose_positions(est)
-        if truth.times.size == est.times.size and np.array_equal(truth.times, est.times):
-            err = np.hypot(*(pt - pe).T)
-        else:
-            _, it, ie = np.intersect1d(truth.times, est.times, assume_unique=False, return_indices=True)
-            err = np.hypot(*(pt[it] - pe[ie]).T)
-            notes.append(f"the two pose topics share {it.size} of {len(truth)}/{len(est)} log times")
-        v["estimation_error_mean_m"] = float(err.mean()) if err.size else math.nan
-    else:
-        notes.append("a pose topic is missing: estimation_error_mean_m is missing")
-    if len(truth):
-        pt = pose_positions(truth)
-        v["path_length_m"] = float(np.hypot(*np.diff(pt, axis=0).T).sum()) if len(truth) > 1 else 0.0
-    if len(cmd):
-        u = np.array([p["u_h"] for p in cmd.payloads], dtype=float).reshape(-1, 2)
-        dt = np.empty(len(cmd))
-        dt[:-1] = np.diff(cmd.times) / 1e9
-        dt[-1] = step if math.isfinite(step) else 0.0
-        v["operator_effort"] = float((np.hypot(u[:, 0], u[:, 1]) * dt).sum())
-    else:
-        notes.append(f"no {lf.TOPIC_OPERATOR_COMMAND} messages: operator_effort is missing")
-
+    _estimation_metrics(log, v, notes)
+    _motion_metrics(log, step, v, notes)
     if outcome is None:
         notes.append("no /trial/outcome message: nothing to cross-check")
     else:
         notes += _cross_check(v, completed, limit, step, outcome)
-    return TrialMetrics(
-        values=v,
-        completed=completed,
-        ended_by=ended_by,
-        time_limit_s=limit,
-        steps=len(cov) or len(truth),
-        duration_s=last,
-        notes=notes,
-        cut_short=cut_short,
-    )
+    return TrialMetrics(values=v, completed=completed, ended_by=ended_by, time_limit_s=limit,
+                        steps=len(log.topic(lf.TOPIC_COVARIANCE)) or len(log.topic(lf.TOPIC_TRUTH_POSE)),
+                        duration_s=last, notes=notes, cut_short=cut_short)
+
+
+def _time_limit(md: dict[str, str], kind: str, outcome: dict | None, notes: list[str]) -> float:
+    """The trial's time limit: the metadata's, else the outcome's, else the paper's (said in ``notes``)."""
+    limit = _float(md, "time_limit_s")
+    if limit is None and outcome is not None and isinstance(outcome.get("time_limit_s"), int | float):
+        limit = float(outcome["time_limit_s"])
+        notes.append("no time_limit_s in the metadata: took the one of /trial/outcome")
+    if limit is None or limit <= 0:
+        limit = DEFAULT_TIME_LIMITS.get(kind, math.nan)
+        notes.append(f"no usable time limit in the log: used the paper's {limit:g} s")
+    return limit
+
+
+def _switches_done(events: Events, layout: Layout, kind: str, v: dict, notes: list[str]) -> float | None:
+    """#1: the real robot's distinct switches (into ``v``); the time the last of them turned on, or None."""
+    m = events.mask("switch_activated") & ~events.mask("switch_activated", "estimated")  # the real robot's
+    n_sw = len(layout.switches) if layout.switches is not None else DEFAULT_SWITCHES
+    idx, t = events.index[m], events.t[m]
+    first = np.unique(idx, return_index=True)[1]
+    v["switches_activated"] = float(first.size)
+    if kind == "power_grid" and any(events.mask("operator_ended")):
+        notes.append("an operator_ended event in scenario #1 (which only the switches or the limit end)")
+    return float(np.sort(t[first])[n_sw - 1]) if first.size >= n_sw else None
+
+
+def _operator_end(events: Events, cmd: Topic, v: dict, notes: list[str]) -> float | None:
+    """#2: the tiles by the real and the estimated robot (into ``v``); when the operator ended it, or None."""
+    for who, col in (("real", "tiles_real"), ("estimated", "tiles_estimated")):
+        v[col] = float(np.unique(events.index[events.mask("tile_visited", who)]).size)
+    v["tile_difference"] = v["tiles_estimated"] - v["tiles_real"]
+    m = events.mask("operator_ended")
+    t_end = float(events.t[m].min()) if m.any() else None
+    if t_end is None and len(cmd):
+        ended = np.fromiter((bool(p.get("ended", False)) for p in cmd.payloads), bool, len(cmd))
+        if ended.any():
+            t_end = float(cmd.times[int(np.argmax(ended))]) / 1e9
+            notes.append("no operator_ended event: took the /operator/command step with ended = true")
+    return t_end
+
+
+def _task_end(log: LogData, kind: str, scenario: str, step: float, limit: float, v: dict,
+              notes: list[str]) -> tuple[float | None, str]:
+    """(when the task was done or None, what ended the trial), the scenario's counts put into ``v``."""
+    events = Events.of(log.topic(lf.TOPIC_TASK_EVENTS))
+    done_t: float | None = None
+    ended_by = "time_limit"
+    if kind in ("power_grid", "unknown"):
+        layout = protocol_layout(log.metadata.get("protocol_toml", ""), scenario)
+        done_t = _switches_done(events, layout, kind, v, notes)
+        ended_by = "completed" if done_t is not None else ended_by
+    if kind in ("monitoring", "unknown"):
+        t_end = _operator_end(events, log.topic(lf.TOPIC_OPERATOR_COMMAND), v, notes)
+        if t_end is not None and (done_t is None or t_end < done_t):
+            done_t, ended_by = t_end, "operator"
+    limit_hit = events.mask("time_limit")
+    if done_t is not None and limit_hit.any() and float(events.t[limit_hit].min()) < done_t:
+        done_t, ended_by = None, "time_limit"
+    if done_t is not None and done_t > limit + (step if math.isfinite(step) else 0.0) + 1e-9:
+        notes.append(f"the task was done at {done_t:.3f} s, after the time limit ({limit:g} s): counted as the limit")
+        done_t, ended_by = None, "time_limit"
+    return done_t, ended_by
+
+
+def _lambda_metrics(cov: Topic, v: dict, notes: list[str]) -> None:
+    """``lambda_min_info_mean``, each logged λ_min checked against 1 / λ_max(P) of the logged P."""
+    lam = np.fromiter((float(p["lambda_min_info"]) for p in cov.payloads), float, len(cov))
+    v["lambda_min_info_mean"] = float(lam.mean())
+    try:
+        P = np.array([p["P"] for p in cov.payloads], dtype=float).reshape(-1, 3, 3)
+        from_p = 1.0 / np.linalg.eigvalsh(0.5 * (P + P.transpose(0, 2, 1)))[:, -1]
+        bad = ~np.isclose(lam, from_p, rtol=1e-6, atol=1e-12)
+        if bad.any():
+            i = int(np.argmax(bad))
+            notes.append(
+                f"lambda_min_info disagrees with 1/λ_max(P) at {int(bad.sum())} of {lam.size} steps "
+                f"(first at {cov.times[i] / 1e9:.3f} s: {lam[i]:.6g} vs {from_p[i]:.6g}); the logged values are used"
+            )
+    except (KeyError, ValueError, TypeError, np.linalg.LinAlgError) as exc:
+        notes.append(f"the logged P could not be checked ({type(exc).__name__}: {exc})")
+
+
+def _estimation_metrics(log: LogData, v: dict, notes: list[str]) -> None:
+    """``lambda_min_info_mean`` and ``estimation_error_mean_m`` into ``v``."""
+    cov, truth, est = (log.topic(t) for t in (lf.TOPIC_COVARIANCE, lf.TOPIC_TRUTH_POSE, lf.TOPIC_ESTIMATE_POSE))
+    if len(cov):
+        _lambda_metrics(cov, v, notes)
+    else:
+        notes.append(f"no {lf.TOPIC_COVARIANCE} messages: lambda_min_info_mean is missing")
+    if not (len(truth) and len(est)):
+        notes.append("a pose topic is missing: estimation_error_mean_m is missing")
+        return
+    pt, pe = pose_positions(truth), pose_positions(est)
+    if not (truth.times.size == est.times.size and np.array_equal(truth.times, est.times)):
+        _, it, ie = np.intersect1d(truth.times, est.times, assume_unique=False, return_indices=True)
+        pt, pe = pt[it], pe[ie]
+        notes.append(f"the two pose topics share {it.size} of {len(truth)}/{len(est)} log times")
+    v["estimation_error_mean_m"] = mean_estimation_error(pt, pe)
+
+
+def _motion_metrics(log: LogData, step: float, v: dict, notes: list[str]) -> None:
+    """``path_length_m`` and ``operator_effort`` into ``v``."""
+    truth, cmd = log.topic(lf.TOPIC_TRUTH_POSE), log.topic(lf.TOPIC_OPERATOR_COMMAND)
+    if len(truth):
+        v["path_length_m"] = path_length(pose_positions(truth))
+    if not len(cmd):
+        notes.append(f"no {lf.TOPIC_OPERATOR_COMMAND} messages: operator_effort is missing")
+        return
+    u = np.array([p["u_h"] for p in cmd.payloads], dtype=float).reshape(-1, 2)
+    dt = np.empty(len(cmd))
+    dt[:-1] = np.diff(cmd.times) / 1e9
+    dt[-1] = step if math.isfinite(step) else 0.0
+    v["operator_effort"] = operator_effort(u, dt)
 
 
 #: The metrics that are counts (whole numbers; compared exactly).
