@@ -141,16 +141,11 @@ def _check_config(c: ControllerConfig) -> None:
 
 @dataclass(frozen=True)
 class ControllerState:
-    """Control points (N, 2), loop parameter s_t, the user's desired value usr_d (2,).
-
-    ``inputs`` caches the flat inputs (v, ω) of these control points at s (the step computes them with
-    the new path); None: computed when asked.
-    """
+    """Control points (N, 2), loop parameter s_t, the user's desired value usr_d (2,)."""
 
     control_points: np.ndarray
     s: float
     usr_desired: np.ndarray
-    inputs: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -197,6 +192,7 @@ class Controller:
         self._basis_pair = np.ascontiguousarray(np.stack([self.basis.b0, self.basis.b1]))
         markers = np.asarray(config.sensor.markers, dtype=np.float64)
         self._sensor = np.ascontiguousarray(np.column_stack([markers, self._r_diag]))
+        self._inputs_memo: tuple[np.ndarray, float, np.ndarray] | None = None  # (X, s, (v, ω)): see flat_inputs
 
     @property
     def reading_variance(self) -> np.ndarray:
@@ -210,8 +206,9 @@ class Controller:
 
     def flat_inputs(self, state: ControllerState, rows: np.ndarray | None = None) -> np.ndarray:
         """u_γ = (v, ω) at s_t: what the robot is commanded (flatness, Section V); ``rows`` = rows(s_t)."""
-        if rows is None and state.inputs is not None:
-            return state.inputs
+        memo = self._inputs_memo  # the step computed them for the path it returned, at that s
+        if rows is None and memo is not None and memo[0] is state.control_points and memo[1] == state.s:
+            return memo[2]
         rows = self.rows(state.s) if rows is None else rows
         v, w = kernel.flat_inputs(np.ascontiguousarray(state.control_points, dtype=np.float64), rows,
                                   self.config.v_guard)
@@ -335,7 +332,8 @@ class Controller:
         )
         if not finite:
             raise ValueError("the Constructibility Gramian is not positive definite (is P positive definite?)")
-        new_state = ControllerState(X, state.s, usr_d, np.array(inputs))
+        new_state = ControllerState(X, state.s, usr_d)
+        self._inputs_memo = (X, state.s, np.array(inputs))
         values = first.values
         out = ControlOutput(
             u_c=first.u,

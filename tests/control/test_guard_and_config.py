@@ -39,13 +39,14 @@ def test_the_cusp_path_has_zero_speed_at_a_sample_and_at_the_robot():
 
 def test_without_the_guard_the_step_breaks_at_the_singularity_and_with_it_stays_finite():
     try:
-        _, _, (new, out) = _step(ControllerConfig(v_guard=0.0), CUSP_S)
-        broken = not (np.all(np.isfinite(out.u_c)) and np.all(np.isfinite(new.inputs)))
+        ctrl, _, (new, out) = _step(ControllerConfig(v_guard=0.0), CUSP_S)
+        broken = not (np.all(np.isfinite(out.u_c)) and np.all(np.isfinite(ctrl.flat_inputs(new))))
     except ZeroDivisionError:  # numba's scalar division
         broken = True
     assert broken
     ctrl, state, (new, out) = _step(ControllerConfig(v_guard=0.01), CUSP_S)
-    assert np.all(np.isfinite(out.u_c)) and np.all(np.isfinite(out.feedback)) and np.all(np.isfinite(new.inputs))
+    assert np.all(np.isfinite(out.u_c)) and np.all(np.isfinite(out.feedback))
+    assert np.all(np.isfinite(ctrl.flat_inputs(new)))
     assert abs(ctrl.flat_inputs(state)[1]) < 1e-20  # ω = cross / max(v², v_guard²) with cross ≈ 0
     tasks, _ = ctrl.task_terms(state, np.zeros(3), np.zeros(3), np.zeros(2))
     for t in tasks:  # every Jacobian finite and bounded (1/v is at most 1/v_guard; 𝒰' ~ 1/v³)
@@ -57,10 +58,10 @@ def test_the_guard_changes_nothing_above_v_guard_bit_for_bit():
     X = circle_through_pose(ctrl.basis, np.array([0.2, -0.1, 0.4]), 10.0)
     state = ControllerState(X, 3.0, ctrl.user_value(ControllerState(X, 3.0, np.zeros(2))))
     args = (np.array([0.3, -0.2, 0.5]), np.diag([0.2, 0.3, 0.1]), np.array([0.1, 0.0]), 0.05, CONDITIONS["CG-H"])
-    plain = Controller(ControllerConfig(v_guard=0.0)).step(state, *args)
-    guarded = Controller(ControllerConfig(v_guard=0.01)).step(state, *args)
+    c0, c1 = Controller(ControllerConfig(v_guard=0.0)), Controller(ControllerConfig(v_guard=0.01))
+    plain, guarded = c0.step(state, *args), c1.step(state, *args)
     for a, b in ((plain[0].control_points, guarded[0].control_points), (plain[1].u_c, guarded[1].u_c),
-                 (plain[1].feedback, guarded[1].feedback), (plain[0].inputs, guarded[0].inputs)):
+                 (plain[1].feedback, guarded[1].feedback), (c0.flat_inputs(plain[0]), c1.flat_inputs(guarded[0]))):
         assert np.array_equal(a, b)
 
 
@@ -93,3 +94,17 @@ def test_every_constant_is_a_field_with_its_default():
 def test_a_bad_value_is_refused_naming_the_field(field, value, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         replace(ControllerConfig(), **{field: value})
+
+
+def test_the_flat_inputs_the_step_remembers_are_those_of_the_path_it_returned():
+    """The step computes the next flat inputs with the new path; a state with other control points or
+    another s is computed afresh (never a stale value)."""
+    ctrl = Controller(ControllerConfig())
+    X = circle_through_pose(ctrl.basis, np.array([0.2, -0.1, 0.4]), 10.0)
+    state = ControllerState(X, 3.0, ctrl.user_value(ControllerState(X, 3.0, np.zeros(2))))
+    new, _ = ctrl.step(state, np.array([0.3, -0.2, 0.5]), np.diag([0.2, 0.3, 0.1]), np.zeros(2), 0.05,
+                       CONDITIONS["CG-N"])
+    fresh = Controller(ControllerConfig())
+    np.testing.assert_allclose(ctrl.flat_inputs(new), fresh.flat_inputs(new), rtol=1e-15)
+    for other in (replace(new, s=4.0), replace(new, control_points=new.control_points + 0.1)):
+        assert np.array_equal(ctrl.flat_inputs(other), fresh.flat_inputs(other))

@@ -36,14 +36,15 @@ def _cfg(user_task: str, regularity: bool, **kw) -> ControllerConfig:
 
 def _compare(cfg: ControllerConfig, X, s, usr_d, q_hat, P_inv, u_h, dt, condition) -> dict:
     """Run both; assert every output agrees to 1e-9 (relative to its size); return the reference's."""
-    new, out = Controller(cfg).step(ControllerState(X, s, usr_d), q_hat, np.linalg.inv(P_inv), u_h, dt,
-                                    CONDITIONS[condition], P_inv=P_inv)
+    ctrl = Controller(cfg)
+    new, out = ctrl.step(ControllerState(X, s, usr_d), q_hat, np.linalg.inv(P_inv), u_h, dt, CONDITIONS[condition],
+                         P_inv=P_inv)
     r = ref.control_step(cfg, X, s, usr_d, q_hat, P_inv, u_h, dt, CONDITIONS[condition].cg_task)
     pairs = {"u_c": (out.u_c, r["u"]), "X": (new.control_points, r["X"]), "usr_d": (new.usr_desired, r["usr_d"]),
              "usr": (out.usr, r["usr"]), "feedback": (out.feedback, r["feedback"]),
              "log_norm": (out.log_schatten, r["log_norm"]), "gradient": (out.gradient, r["grad"]),
-             "task values": (np.concatenate(out.task_values), r["values"]), "inputs": (new.inputs, r["inputs"]),
-             "cap_scale": (out.cap_scale, r["cap_scale"])}
+             "task values": (np.concatenate(out.task_values), r["values"]),
+             "inputs": (ctrl.flat_inputs(new), r["inputs"]), "cap_scale": (out.cap_scale, r["cap_scale"])}
     for name, (got, want) in pairs.items():
         scale = max(1.0, float(np.max(np.abs(want))))
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * scale, err_msg=f"{name} ({cfg.saturation})")
