@@ -9,6 +9,7 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
+from experiment.app.station_commands import add_station_arguments
 from experiment.errors import UserError
 from participants.pseudonyms import pseudonym_arg
 
@@ -176,17 +177,45 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_session(args: argparse.Namespace) -> int:
+    """A participant's session; with ``--device web`` or ``--station`` the two pages of the operator station
+    show it (instructions, trials, breaks) and the questionnaire is answered on the participant's page."""
     from experiment.app.demo import StudyRunError, make_trial_runner, salvage_hook
     from participants.cli import session_command
 
+    station = None
+    if args.device == "web" or args.station:
+        from experiment.app.station_commands import input_hint, station_from_args
+
+        station = station_from_args(args)
+    studies = []
+
     def factory(study, a):
+        studies.append(study)
         try:
             return make_trial_runner(study, a.device, paced=a.device != "simulated" or a.paced,
-                                     device_options=device_options(a.device_option))
+                                     device_options=device_options(a.device_option), station=station)
         except StudyRunError as exc:
             raise UserError(str(exc)) from None
 
-    return session_command(args, factory, salvage=salvage_hook)
+    try:
+        ui = station.ui(input_hint(args.device)) if station is not None else None
+        code = session_command(args, factory, salvage=salvage_hook, ui=ui)
+        if station is not None and code == 0 and studies:
+            _station_questionnaire(station, args, studies[0])
+        return code
+    finally:
+        if station is not None:
+            station.close()
+
+
+def _station_questionnaire(station, args: argparse.Namespace, study) -> None:
+    from experiment.app.station_commands import browser_questionnaire
+    from participants.registry import Registry
+
+    if Registry(args.data, read_only=True).questionnaire(args.pseudonym) is not None:
+        return  # answered already (a resumed session that had finished)
+    browser_questionnaire(station, args.data, args.pseudonym, study)
+    print(f"{args.pseudonym}: questionnaire stored (from the participant's page)")
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -245,6 +274,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device-option", action="append", metavar="KEY=VALUE",
                    help="an option of the device driver, e.g. port=47800 (udp) or library=PATH (omega6)")
     p.add_argument("--paced", action="store_true", help="pace a simulated operator to the wall clock")
+    p.add_argument("--station", action="store_true",
+                   help="show the session on the operator station's pages (always on with --device web)")
+    add_station_arguments(p)
     p.set_defaults(func=cmd_session)
 
     p = sub.add_parser("devices", help="the input-device drivers, and whether each can open here")

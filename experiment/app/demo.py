@@ -11,6 +11,7 @@ randomness comes from the trial seed. So a simulated study is reproducible from 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import sys
@@ -42,42 +43,70 @@ def person_seed(study_seed: int, pseudonym: str) -> int:
     return int.from_bytes(digest[:8], "big") >> 1
 
 
-def make_trial_runner(
-    study: Any, device: str = "simulated", *, paced: bool = False, fsync: bool = True,
-    on_trial: Callable[[Any, dict], None] | None = None, device_options: dict[str, str] | None = None,
-    pause_prompt: Callable[[str], str] | None = None,
-) -> Callable[[Any, Path], dict]:
-    """A ``run_trial(spec, out_path)`` for :func:`participants.session.run_session`: the simulated
-    participant, or a live handle device of :mod:`experiment.devices` (opened for each trial, with
-    ``device_options``; Ctrl-C in a trial asks ``pause_prompt``)."""
+def _check_device(device: str, device_options: dict[str, str] | None, station: Any) -> None:
+    """Refuse a device that is not there (``web`` needs the station), naming the ones there are."""
+    if device == "web":
+        if station is None:
+            raise StudyRunError("device 'web' is the browser of the station: run navstudy session --device web")
+        return
     known = drivers()
     if device not in known or device == "replay":
-        names = [n for n in known if n != "replay"]
+        names = [n for n in known if n != "replay"] + ["web"]
         raise StudyRunError(unknown_device_message(device, names) + " (replay is for logged files)")
     if known[device].kind == "handle":
         probe = known[device].probe(device_options or {})
         if not probe.available:
             raise StudyRunError(f"device {device!r} cannot open here: {probe.detail}")
+
+
+def make_trial_runner(
+    study: Any, device: str = "simulated", *, paced: bool = False, fsync: bool = True,
+    on_trial: Callable[[Any, dict], None] | None = None, device_options: dict[str, str] | None = None,
+    pause_prompt: Callable[[str], str] | None = None, station: Any = None,
+) -> Callable[[Any, Path], dict]:
+    """A ``run_trial(spec, out_path)`` for :func:`participants.session.run_session`: the simulated
+    participant, a live handle device of :mod:`experiment.devices` (opened for each trial, with
+    ``device_options``; Ctrl-C in a trial asks ``pause_prompt``) or ``web``, the browser of the operator
+    ``station`` (:mod:`experiment.station`), whose pages then follow every trial."""
+    _check_device(device, device_options, station)
     protocols: dict[str, Protocol] = {}
+
+    def open_device(spec: Any, protocol: Protocol):
+        if device == "simulated":
+            params = sample_operator_params(person_seed(study.seed, spec.pseudonym))
+            return SimulatedDevice(params, protocol.kind.kind, spec.seed ^ 0x5EED, label="simulated", paced=paced)
+        if device == "web":
+            return station.device(config=device_config(protocol))
+        return open_live_device(device, device_config(protocol), device_options)
 
     def run(spec: Any, out_path: Path) -> dict:
         key = str(spec.scenario_protocol or spec.scenario)
         if key not in protocols:
             protocols[key] = load_protocol(spec.scenario_protocol or spec.scenario)
         protocol = protocols[key]
-        if device == "simulated":
-            params = sample_operator_params(person_seed(study.seed, spec.pseudonym))
-            dev = SimulatedDevice(params, protocol.kind.kind,
-                                  spec.seed ^ 0x5EED, label="simulated", paced=paced)
-        else:
-            dev = open_live_device(device, device_config(protocol), device_options)
-        result = run_trial(protocol, spec.condition, spec.seed, dev, out=Path(out_path),
-                           info=TrialInfo(spec.pseudonym, spec.attempt), fsync=fsync, pause_prompt=pause_prompt)
+        dev = open_device(spec, protocol)
+        with station_trial(station, study, spec, protocol) as link:
+            result = run_trial(protocol, spec.condition, spec.seed, dev, out=Path(out_path),
+                               info=TrialInfo(spec.pseudonym, spec.attempt), fsync=fsync,
+                               pause_prompt=pause_prompt, station=link)
         if on_trial is not None:
             on_trial(spec, result.outcome)
         return result.outcome
 
     return run
+
+
+def station_trial(station: Any, study: Any, spec: Any, protocol: Protocol):
+    """The station's pages following one trial (its link for the loop), or nothing without a station."""
+    if station is None:
+        return contextlib.nullcontext()
+    from experiment.app.station_commands import plan_text
+    from experiment.station.views import TrialHeader
+
+    names = list(study.scenario_names)
+    plan = plan_text(spec.pseudonym, spec.scenario, names.index(spec.scenario) + 1, len(names), spec.position,
+                     len(study.conditions), spec.attempt)
+    return station.trial(TrialHeader.from_protocol(protocol, spec.condition, plan))
 
 
 def salvage_hook(path: Path) -> Any:
