@@ -1,5 +1,6 @@
 """Sessions with the real trial runner (kill -9 mid-trial, resume) and `navstudy demo` end to end."""
 
+import contextlib
 import os
 import re
 import signal
@@ -27,6 +28,11 @@ def _short_study(folder: Path, limits=(3.0, 3.0), no_breaks: bool = False) -> Pa
             text = re.sub(rf"^{key} = \d+", f"{key} = 0", text, flags=re.M)
     (folder / "study.toml").write_text(text)
     return folder / "study.toml"
+
+
+def _realtime_if_allowed() -> None:
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
 
 
 def _run(*args, **kw):
@@ -110,7 +116,10 @@ def test_a_udp_session_with_the_reference_client_runs_paced_stops_on_a_fault_and
     session = [sys.executable, "-m", "experiment.app.cli", "session", "P03", "--data", str(data), "--protocol",
                str(study), "--device", "udp", "--device-option", f"port={port}"]
     enter = "\n" * 40  # the experimenter presses Enter before each trial
-    client = subprocess.Popen([sys.executable, "-m", "experiment.devices.udp_client", "127.0.0.1", str(port)])
+    # the "device" is a process of its own, as a real one is: real-time priority where the test may grant it,
+    # so that a loaded machine does not starve it past the 80 ms silence watchdog
+    client = subprocess.Popen([sys.executable, "-m", "experiment.devices.udp_client", "127.0.0.1", str(port)],
+                              preexec_fn=_realtime_if_allowed)
     try:
         # 1. the device falls silent mid-trial: the watchdog ends the trial, the session stops (exit 2)
         proc = subprocess.Popen(session, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
