@@ -142,6 +142,17 @@ class Interrupted(KeyboardInterrupt):
                          "run the same command again to go on from there")
 
 
+def dask_setup(worker: Any) -> None:
+    """Dask's preload hook, run in each embedded worker process as it starts: Ctrl-C at the terminal reaches
+    the whole process group, but it is the client's to handle (cancel, keep what is done, close the
+    cluster) — a worker process ignores it instead of dying with a traceback."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _worker_build() -> str:
     from experiment import build_id as worker_build_id
 
@@ -245,7 +256,7 @@ class Engine:
             quiet = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=self.config.processes,
                                          dashboard_address=None, scheduler_kwargs=quiet, silence_logs=logging.ERROR,
-                                         **where)
+                                         preload=[__name__], **where)
             return Client(self._cluster)
         try:
             if Path(sched).is_file():

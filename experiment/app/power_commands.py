@@ -25,6 +25,24 @@ from pathlib import Path
 from experiment.errors import UserError
 
 DEFAULT_SIZES = "6,8,10,12,16,20"
+POWER_HELP = """\
+How many participants each effect of the report needs.
+
+  navstudy power DATA              analytic, from a pilot's data folder (real or simulated): per scenario and
+                                   metric the observed effect sizes (partial eta², Cohen's f, rho, epsilon), the
+                                   power at the pilot's N and the N for --target; written to DATA/power/
+  navstudy power --simulate        Monte-Carlo: a pool of simulated participants (cached by content), studies of
+                                   each --n drawn from it with a fresh Williams plan, the report's tests on each,
+                                   the power of every effect with its confidence band; written to --out (./power)
+
+Output: a table, power.json, power.csv, power_curve.png/svg and power_pairs.png/svg. The work runs on an
+embedded Dask LocalCluster of this machine's cores, or on an existing cluster with --scheduler."""
+SWEEP_HELP = """\
+The simulated power per protocol variant: every combination of the --set values, each with its own pool
+(cached by content) and studies. KEY is a scenario protocol key, section.key (controller.mu,
+world.marker_distance, ...), for every scenario or SCENARIO:section.key for one; operator.NAME fixes a
+simulated participant's parameter. Values are TOML values separated by commas (e.g. -10,-50 or
+[1.0, 2.0],[1.5, 2.0]). Output: a table, sweep.json and sweep.csv in --out."""
 
 
 def sizes_arg(text: str) -> list[int]:
@@ -87,7 +105,7 @@ def _simulation_options(p: argparse.ArgumentParser, *, sizes: str, studies: int,
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("power", help="statistical power: from a pilot's data, or by simulating studies",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=POWER_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("data", nargs="?", type=Path, help="a data folder (pilot); omit with --simulate")
     p.add_argument("--simulate", action="store_true", help="simulate studies from a pool of simulated participants")
     p.add_argument("--target", type=_probability, default=0.8, help="target power (default 0.8)")
@@ -98,8 +116,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_power)
 
     s = sub.add_parser("sweep", help="effect sizes and simulated power per protocol variant",
-                       description=__import__("experiment.app.sweep", fromlist=["x"]).__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=SWEEP_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     s.add_argument("--set", dest="settings", action="append", required=True, metavar="KEY=V1,V2",
                    help="a protocol key (section.key, SCENARIO:section.key) or operator.NAME and its values")
     s.add_argument("--target", type=_probability, default=0.8, help="target power (default 0.8)")

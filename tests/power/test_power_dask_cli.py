@@ -74,3 +74,33 @@ def test_a_tiny_power_simulation_runs_on_an_existing_cluster(tmp_path: Path, clu
     # the scheduler file names the same cluster; its one worker runs this build
     with Engine(EngineConfig(scheduler=str(sched_file), cache_dir=tmp_path / "cache")) as engine:
         assert engine.n_workers() == 0 and engine.client() is not None and engine.n_workers() == 1
+
+
+def test_ctrl_c_stops_cleanly_and_a_second_run_goes_on(tmp_path: Path):
+    """Ctrl-C as a terminal sends it — SIGINT to the whole process group, the LocalCluster's worker
+    processes included: one message, exit status 130, no worker left, the finished trials kept."""
+    study = short_study(tmp_path / "protocols", (6.0, 6.0))
+    script = tmp_path / "navstudy_power.py"
+    here = str(Path(__file__).parent)
+    script.write_text(f"import sys\nsys.path.insert(0, {here!r})\nfrom powerkit import navstudy\n"
+                      "if __name__ == '__main__':\n    sys.exit(navstudy(sys.argv[1:]))\n")
+    cache = tmp_path / "cache"
+    argv = [sys.executable, str(script), "power", "--simulate", "--protocol", str(study), "--pool", "6", "--n", "3",
+            "--studies", "2", "--workers", "2", "--cache", str(cache), "--out", str(tmp_path / "out")]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while len(list(cache.rglob("*.json"))) < 4 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    kept = len(list((cache / "trial").rglob("*.json")))
+    assert f"interrupted: {kept} of 48 trial tasks done and kept in {cache}" in err
+    assert "Traceback" not in err
+    deadline = time.monotonic() + 20  # the resource tracker and the workers may take a moment to exit
+    while str(proc.pid) in subprocess.run(["ps", "-eo", "pgid="], capture_output=True, text=True).stdout.split():
+        assert time.monotonic() < deadline, "a process of the interrupted run is still there"
+        time.sleep(0.2)
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f"{48 - kept} run, {kept} from the cache" in done.stderr
