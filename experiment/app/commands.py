@@ -56,6 +56,23 @@ def _trial_device(args: argparse.Namespace, protocol):
     return open_live_device(args.operator, device_config(protocol), device_options(args.device_option))
 
 
+def _output_folder(out: Path) -> Path:
+    """``out``, made if need be; a path that cannot be a folder is one message naming it."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot be used as the folder for the trial file "
+                        f"({exc.strerror or type(exc).__name__})") from None
+    return out
+
+
+def _free_attempt(out_dir: Path, stem: str, attempt: int) -> int:
+    """The first attempt number from ``attempt`` on with neither a file nor a .partial: never overwrite."""
+    while (out_dir / f"{stem}_a{attempt}.mcap").exists() or (out_dir / f"{stem}_a{attempt}.mcap.partial").exists():
+        attempt += 1
+    return attempt
+
+
 def cmd_trial(args: argparse.Namespace) -> int:
     from experiment.control.conditions import CONDITIONS
     from experiment.devices import DeviceFaultError, TrialAborted, drivers, unknown_device_message
@@ -72,22 +89,24 @@ def cmd_trial(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     if args.protocol and protocol.scenario != args.scenario:
         raise UserError(f"{args.protocol} is a {protocol.scenario} protocol, not {args.scenario}")
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    attempt = 1
+    out_dir = _output_folder(Path(args.out))
     stem = f"{args.pseudonym}_{protocol.scenario}_{args.condition}_s{args.seed}"
-    while (out_dir / f"{stem}_a{attempt}.mcap").exists() or (out_dir / f"{stem}_a{attempt}.mcap.partial").exists():
-        attempt += 1  # never overwrite: a re-run is a new attempt
-    path = out_dir / f"{stem}_a{attempt}.mcap"
-    dev = _trial_device(args, protocol)
-    try:
-        result = run_trial(protocol, args.condition, args.seed, dev, out=path,
-                           info=TrialInfo(args.pseudonym, attempt))
-    except DeviceFaultError as exc:
-        raise UserError(f"{exc}; what was recorded is kept in {path}.partial") from None
-    except TrialAborted as exc:
-        print(f"navstudy trial: {exc}; what was recorded is kept in {path}.partial", file=sys.stderr)
-        return 130
+    attempt = _free_attempt(out_dir, stem, 1)
+    while True:
+        path = out_dir / f"{stem}_a{attempt}.mcap"
+        try:
+            result = run_trial(protocol, args.condition, args.seed, _trial_device(args, protocol), out=path,
+                               info=TrialInfo(args.pseudonym, attempt))
+            break
+        except FileExistsError:  # a simultaneous run took this attempt between the look and the open
+            attempt = _free_attempt(out_dir, stem, attempt + 1)
+        except PermissionError as exc:
+            raise UserError(f"cannot write a trial file into {out_dir}: {exc.strerror or exc}") from None
+        except DeviceFaultError as exc:
+            raise UserError(f"{exc}; what was recorded is kept in {path}.partial") from None
+        except TrialAborted as exc:
+            print(f"navstudy trial: {exc}; what was recorded is kept in {path}.partial", file=sys.stderr)
+            return 130
     if args.json:
         print(json.dumps({**result.outcome, "file": str(result.path)}, indent=2))
     else:
@@ -133,6 +152,10 @@ def _at_least(minimum: int):
         try:
             value = int(text)
         except ValueError:
+            digits = len(text.strip().lstrip("+-"))
+            if text.strip().lstrip("+-").isdigit() and digits > 4300:  # Python's own limit on int("…")
+                raise argparse.ArgumentTypeError(f"expected a whole number of at most 4300 digits, got one of "
+                                                 f"{digits}") from None
             raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
@@ -232,7 +255,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     # the attempts table already carries the identity of each trial; join the metrics on the file
     metrics = metrics.drop(columns=[c for c in ("simulated", "seed") if c in metrics.columns])
     try:
-        written = export_tables(args.data, args.out, metrics, with_demographics=args.with_demographics)
+        written = export_tables(args.data, args.out, metrics, with_demographics=args.with_demographics,
+                                force=args.force)
     except ParticipantsError as exc:
         raise UserError(str(exc)) from None
     for name, path in written.items():
@@ -258,8 +282,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="input device driver (default simulated; navstudy devices lists them)")
     p.add_argument("--device-option", action="append", metavar="KEY=VALUE",
                    help="an option of the device driver, e.g. port=47800 (udp) or library=PATH (omega6)")
-    p.add_argument("--seed", type=int, default=0, help="the trial seed (plant noise and operator noise)")
-    p.add_argument("--participant-seed", type=int, help="draws the simulated participant (default: --seed)")
+    p.add_argument("--seed", type=_at_least(0), default=0, help="the trial seed (plant noise and operator noise)")
+    p.add_argument("--participant-seed", type=_at_least(0), help="draws the simulated participant (default: --seed)")
     p.add_argument("--protocol", metavar="FILE", help="a protocol file (default: the shipped one of the scenario)")
     p.add_argument("--pseudonym", default="SIM", type=pseudonym_arg,
                    help="the pseudonym in the log and the file name (default SIM)")
@@ -289,6 +313,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("data", type=Path, metavar="DATA", help="the study's data folder")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--with-demographics", action="store_true", help="also write the demographics table")
+    p.add_argument("--force", action="store_true", help="replace tables already in --out")
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("bench", help="speed of the controller and of a simulated trial")

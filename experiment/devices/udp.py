@@ -83,6 +83,22 @@ def newer(seq: int, than: int) -> int:
     return d if d < 0x80000000 else d - 0x100000000
 
 
+def _option(opts: Mapping[str, str], key: str, default: float, low: float, high: float, *,
+            whole: bool = False) -> float:
+    """The option ``key`` as a finite number in [low, high] (a whole one if ``whole``), or a DeviceError."""
+    text = opts.get(key)
+    if text is None:
+        return default
+    try:
+        value = int(text) if whole else float(text)
+    except ValueError:
+        value = None
+    if value is None or value != value or not low <= value <= high:  # value != value: NaN
+        kind = "a whole number" if whole else "a number"
+        raise DeviceError(f"device 'udp': option {key} must be {kind} from {low:g} to {high:g}, got {text!r}")
+    return float(value)
+
+
 class UdpDriver:
     """navstudy's end of the UDP bridge (module docstring)."""
 
@@ -93,14 +109,11 @@ class UdpDriver:
         unknown = sorted(set(opts) - set(OPTIONS))
         if unknown:
             raise DeviceError(f"device 'udp' has no option {unknown[0]!r}; its options are: {', '.join(OPTIONS)}")
-        try:
-            self.host = opts.get("host", DEFAULT_HOST)
-            self.port = int(opts.get("port", DEFAULT_PORT))
-            self.rate_hz = float(opts.get("rate_hz", 500.0))
-            half = float(opts.get("workspace_m", 0.08))
-            self.force_limit_n = float(opts.get("force_limit_n", 12.0))
-        except ValueError as exc:
-            raise DeviceError(f"device 'udp': a bad option value ({exc})") from None
+        self.host = opts.get("host", DEFAULT_HOST)
+        self.port = int(_option(opts, "port", DEFAULT_PORT, 0, 65535, whole=True))
+        self.rate_hz = _option(opts, "rate_hz", 500.0, 1.0, 10_000.0)
+        half = _option(opts, "workspace_m", 0.08, 1e-3, 10.0)
+        self.force_limit_n = _option(opts, "force_limit_n", 12.0, 0.01, 100.0)
         self.workspace = (half, half, half)
         self.waiting_for = f"is a device sending to udp://{self.host}:{self.port}?"
         self._sock: socket.socket | None = None

@@ -21,9 +21,10 @@ def trial_args(protocol: Path, out: Path, *extra: str) -> list:
 # ------------------------------------------------------------------------------------------- navstudy trial
 
 USAGE_CASES = [
-    ("seed-nan", ["--seed", "nan"], ["argument --seed: invalid int value: 'nan'"]),
-    ("seed-float", ["--seed", "1.5"], ["argument --seed: invalid int value: '1.5'"]),
-    ("seed-thousands-of-digits", ["--seed", "9" * 5000], ["argument --seed: invalid int value"]),
+    ("seed-nan", ["--seed", "nan"], ["argument --seed: expected a whole number, got 'nan'"]),
+    ("seed-float", ["--seed", "1.5"], ["argument --seed: expected a whole number, got '1.5'"]),
+    ("seed-thousands-of-digits", ["--seed", "9" * 5000], ["argument --seed: expected a whole number of at most "
+                                                          "4300 digits, got one of 5000"]),
     ("scenario-unknown", ["--scenario", "mars"], ["argument --scenario: invalid choice: 'mars'"]),
 ]
 
@@ -50,8 +51,6 @@ def test_names_navstudy_does_not_know_are_refused(cli, tmp_path, short_protocol_
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
 
 
-@pytest.mark.xfail(strict=True, reason=f"{COMMANDS_PY}: --seed/--participant-seed type=_at_least(0) "
-                                       "(a negative seed is a ValueError traceback from numpy's SeedSequence)")
 @pytest.mark.parametrize("extra", [["--seed", "-1"], ["--seed", "5", "--participant-seed", "-7"]],
                          ids=["seed-negative", "participant-seed-negative"])
 def test_a_negative_seed_is_refused(cli, tmp_path, short_protocol_file, extra):
@@ -76,8 +75,6 @@ def test_a_pseudonym_that_is_a_path_is_refused_and_nothing_is_written(cli, tmp_p
     assert written == []
 
 
-@pytest.mark.xfail(strict=True, reason=f"{COMMANDS_PY}: an --out that cannot be made a folder (mkdir's OSError) "
-                                       "as a UserError naming it (now FileExistsError / NotADirectoryError tracebacks)")
 @pytest.mark.parametrize("where", ["is-a-file", "under-a-file"])
 def test_an_output_folder_that_is_a_file_is_refused(cli, tmp_path, short_protocol_file, where):
     f = tmp_path / "data.csv"
@@ -95,8 +92,6 @@ needs_unwritable = pytest.mark.skipif(not UNWRITABLE.is_dir(), reason="no folder
 
 
 @needs_unwritable
-@pytest.mark.xfail(strict=True, reason=f"{COMMANDS_PY}: an unwritable --out (PermissionError opening the .partial) "
-                                       "as a UserError naming the folder")
 def test_a_read_only_output_folder_is_refused(cli, short_protocol_file):
     refused(cli(*trial_args(short_protocol_file, UNWRITABLE)), str(UNWRITABLE))
 

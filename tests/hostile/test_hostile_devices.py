@@ -68,7 +68,7 @@ def test_a_device_that_sends_nothing_is_named_after_the_wait(cli, tmp_path, shor
 @pytest.mark.parametrize(
     ("option", "needles"),
     [
-        ("port=abc", ["device 'udp': a bad option value (invalid literal for int()"]),
+        ("port=abc", ["device 'udp': option port must be a whole number from 0 to 65535, got 'abc'"]),
         ("bogus=1", ["device 'udp' has no option 'bogus'; its options are: host, port"]),
     ],
     ids=["port-not-a-number", "unknown-option"],
@@ -80,17 +80,12 @@ def test_a_bad_driver_option_is_refused_before_the_trial(cli, tmp_path, short_pr
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
-@pytest.mark.xfail(strict=True, reason=f"{UDP_PY}: the port must be 0–65535 (now an OverflowError traceback "
-                                       "from bind())")
 def test_a_port_out_of_range_is_refused(cli, tmp_path, short_protocol_file):
     o = cli("trial", "--scenario", "power_grid", "--condition", "N", "--protocol", short_protocol_file,
             "--out", tmp_path / "out", "--device", "udp", "--device-option", "port=99999")
     refused(o, "port", "65535")
 
 
-@pytest.mark.xfail(strict=True, reason=f"{UDP_PY}: rate_hz must be a finite number > 0, workspace_m and "
-                                       "force_limit_n finite and > 0 (now accepted: rate_hz=0 is a ZeroDivisionError "
-                                       "in the device thread, NaN disables the workspace check)")
 @pytest.mark.parametrize("option", ["rate_hz=0", "rate_hz=nan", "workspace_m=nan", "force_limit_n=-3"])
 def test_a_degenerate_driver_option_is_called_unusable(cli, option):
     o = cli("devices", "--device", "udp", "--device-option", option)

@@ -91,8 +91,6 @@ def test_export_refuses_a_folder_that_holds_the_tables(cli, study_copy, tmp_path
     assert {p.name: _digest(p) for p in out.iterdir()} == before
 
 
-@pytest.mark.xfail(strict=True, reason="needs fix in experiment/app/commands.py: `navstudy export --force` "
-                                       "(add the flag, pass force=args.force to participants.export.export_tables)")
 def test_export_force_replaces_the_tables(cli, study_copy, tmp_path):
     out = tmp_path / "tables"
     accepted(cli("export", study_copy, "--out", out))
@@ -162,10 +160,6 @@ def test_simultaneous_trials_into_one_folder_never_overwrite(short_protocol_file
     assert all(read_trial(f).complete for f in files)
 
 
-@pytest.mark.xfail(strict=True, reason="needs fix in experiment/app/commands.py: when TrialWriter finds the attempt "
-                                       "taken (FileExistsError: a simultaneous run won the race between the check and "
-                                       "the exclusive open), take the next attempt number (now a FileExistsError "
-                                       "traceback)")
 def test_a_run_that_loses_the_race_for_an_attempt_takes_the_next(cli, short_protocol_file, tmp_path, monkeypatch):
     import experiment.trial
     from experiment.log.format import partial_path
