@@ -44,3 +44,11 @@ def test_bench_refuses_too_few_steps(capsys):
         cli.main(["bench", "--steps", "3"])
     assert info.value.code == 2
     assert "--steps" in capsys.readouterr().err
+
+
+def test_bench_does_not_replace_a_json_file_unless_forced(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    out.write_text("{}\n")
+    assert cli.main(["bench", "--steps", "100", "--json", str(out)]) == 2
+    assert "exists; it is not replaced unless you give --force" in capsys.readouterr().err
+    assert out.read_text() == "{}\n"

@@ -167,6 +167,8 @@ def _at_least(minimum: int):
 def cmd_bench(args: argparse.Namespace) -> int:
     from experiment.app.bench import format_benchmark, run_benchmark
 
+    if args.json and Path(args.json).exists() and not args.force:
+        raise UserError(f"--json {args.json} exists; it is not replaced unless you give --force")
     print(f"navstudy bench: measuring (about {25 + args.live_seconds:.0f} s) …", file=sys.stderr)
     result = run_benchmark(steps=args.steps, live_seconds=args.live_seconds)
     print(format_benchmark(result))
@@ -318,6 +320,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("bench", help="speed of the controller and of a simulated trial")
     p.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
+    p.add_argument("--force", action="store_true", help="replace an existing --json file")
     p.add_argument("--steps", type=_at_least(10), default=3000, help="control steps timed (default 3000, at least 10)")
     p.add_argument("--live-seconds", type=_at_least(1), default=10, metavar="S",
                    help="length of the paced trial with the fake Omega.6 (default 10 s)")
