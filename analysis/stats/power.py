@@ -100,10 +100,12 @@ def mean_correlation(wide: np.ndarray) -> float:
 
 def analysed_design(data: pd.DataFrame, *, dv: str, within: str, subject: str, transform: str = "none",
                     levels: Sequence[str] | None = None) -> Design:
-    """The complete-case design on the analysed (transformed) scale, exactly as the report's tests see it."""
-    raw = prepare(data, dv=dv, within=within, subject=subject, levels=levels)
+    """The complete-case design on the analysed (transformed) scale, exactly as the report's tests see it
+    (the level order of the untransformed data unless ``levels`` are given)."""
+    if levels is None:
+        levels = prepare(data, dv=dv, within=within, subject=subject).levels
     tidy = apply_transform(validate_long(data, dv=dv, within=within, subject=subject), dv, transform)
-    return prepare(tidy, dv=dv, within=within, subject=subject, levels=raw.levels)
+    return prepare(tidy, dv=dv, within=within, subject=subject, levels=levels)
 
 
 TEST_COLUMNS = ["test", "a", "b", "p", "effect"]
