@@ -5,7 +5,7 @@ control step: the estimated robot, the path as displayed, the controlled point (
 path in #1, the path centroid in #2), the scenario's display (the switches and their colours — green
 when on, the next one red; the tiles and which are shown visited, by the *estimated* robot), the arrow in
 CG-V, the force on the hand in CG-H and the time left. The operator never sees the real robot, the
-condition's name or λ_min (``tests/operators/test_observation.py`` enforces it). The answer
+condition's name or λ_min (``tests/operators/test_operators_observation.py`` enforces it). The answer
 (:class:`Command`) is ``u_h``, the rate of the controlled point in m/s (the paper's usr_d' = u_h,
 Appendix eq. (10)), and whether the participant ends the trial.
 
