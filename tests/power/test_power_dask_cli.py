@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from powerkit import navstudy, short_study
 
+from experiment import build_id
 from experiment.app.engine import Engine, EngineConfig
 
 pytestmark = pytest.mark.slow  # two Python processes start (≈ 10–20 s on a busy 2-core machine)
@@ -63,6 +64,7 @@ def test_a_tiny_power_simulation_runs_on_an_existing_cluster(tmp_path: Path, clu
     address, sched_file = cluster
     study = short_study(tmp_path / "protocols", (2.0, 2.0))
     out = tmp_path / "out"
+    build_id.cache_clear()  # this test process may be older than the worker and the checkout's last edit
     code = navstudy(["power", "--simulate", "--protocol", str(study), "--pool", "3", "--n", "3", "--studies", "2",
                      "--scheduler", address, "--cache", str(tmp_path / "cache"), "--out", str(out)])
     cap = capsys.readouterr()
