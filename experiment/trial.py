@@ -322,7 +322,7 @@ class _Loop:
         """What the participant sees now (and the station's pages, when there is one)."""
         s = self.state
         obs = Observation.build(s.t, self.dt, s.ekf.q.copy(), self.usr, self.ctrl.path_samples(s.ctrl),
-                                self.scen.display(), self.arrow, self.force)
+                                self.scen.display(), self.arrow, self.force, time_left=self.protocol.time_limit - s.t)
         if self.station is not None:
             lam = self.tally.lam[self.k - 1] if self.k else self.tally.lam_start
             self.station.publish(obs, true_pose=s.q_true, lambda_min=lam,

@@ -89,9 +89,12 @@ def make_trial_runner(
             result = run_trial(protocol, spec.condition, spec.seed, dev, out=Path(out_path),
                                info=TrialInfo(spec.pseudonym, spec.attempt), fsync=fsync,
                                pause_prompt=pause_prompt, station=link)
+        outcome = result.outcome
+        if hasattr(dev, "experience"):  # a simulated participant: what they lived through, for their ratings
+            outcome = {**outcome, "experience": dev.experience().to_dict()}
         if on_trial is not None:
-            on_trial(spec, result.outcome)
-        return result.outcome
+            on_trial(spec, outcome)
+        return outcome
 
     return run
 
@@ -107,6 +110,29 @@ def station_trial(station: Any, study: Any, spec: Any, protocol: Protocol):
     plan = plan_text(spec.pseudonym, spec.scenario, names.index(spec.scenario) + 1, len(names), spec.position,
                      len(study.conditions), spec.attempt)
     return station.trial(TrialHeader.from_protocol(protocol, spec.condition, plan))
+
+
+def answer_from_experience(data_dir: Path, pseudonym: str, study: Any) -> None:
+    """A simulated participant's questionnaire: each condition rated from their experience of its trial
+    (:func:`experiment.operators.ratings.rate_session`; their attitudes drawn from their person seed), stored
+    as simulated. The same seeds as ``navstudy validate``."""
+    import numpy as np
+
+    from experiment.operators.experience import Experience
+    from experiment.operators.ratings import rate_session, rater_seed, sample_rater_params
+    from participants.counterbalance import derive_seed
+    from participants.questionnaire import QuestionnaireAnswers, performance_from_registry, store_questionnaire
+    from participants.registry import Registry
+
+    perf = performance_from_registry(Registry(data_dir), pseudonym)
+    lived = {s: {c: Experience.from_dict(m["experience"]) for c, m in per.items() if "experience" in m}
+             for s, per in perf.items()}
+    rater = sample_rater_params(rater_seed(person_seed(study.seed, pseudonym)))
+    q = study.questionnaire
+    rng = np.random.default_rng(derive_seed("ratings", study.seed, pseudonym))
+    ratings, preferred = rate_session(lived, rater, rng, (q.scale_min, q.scale_max))
+    store_questionnaire(data_dir, pseudonym, study, QuestionnaireAnswers(ratings, preferred), source="simulated",
+                        simulated=True)
 
 
 def salvage_hook(path: Path) -> Any:
@@ -175,7 +201,6 @@ def _advance(bar: tqdm, who: str, scen: str, cond: str) -> None:
 def run_demo(out: Path, n_participants: int = 10, quick: bool = False, workers: int | None = None,
              seed: int | None = None) -> DemoResult:
     """A whole simulated study in ``out`` (which must not already hold a study), then its report."""
-    from participants.questionnaire import simulate_questionnaire
     from participants.registry import REGISTRY_FILE, Registry
     from participants.study import load_study
 
@@ -219,8 +244,8 @@ def run_demo(out: Path, n_participants: int = 10, quick: bool = False, workers: 
                 who, scen, cond = queue.get()
                 _advance(bar, who, scen, cond)
     bar.close()
-    for i, p in enumerate(people):
-        simulate_questionnaire(out, p, study, rng=study.seed + i)
+    for p in people:
+        answer_from_experience(out, p, study)
     report = None
     try:
         from analysis.report.build import build_report

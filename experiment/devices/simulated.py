@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from experiment.operators.experience import Experience
 from experiment.operators.model import Command, Observation, OperatorParams, SimulatedOperator
 
 
@@ -21,6 +22,10 @@ class SimulatedDevice:
         self.name = label
         self.paced = paced
         self._operator = SimulatedOperator(params, scenario, np.random.default_rng(self.seed))
+
+    def experience(self) -> Experience:
+        """What the simulated participant lived through in this trial (the input of their ratings)."""
+        return self._operator.experience()
 
     def read(self, obs: Observation) -> Command:
         return self._operator.act(obs)
