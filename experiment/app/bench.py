@@ -55,9 +55,11 @@ class _TimedDevice:
         return getattr(self.device, attr)
 
 
-def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: float = 10.0) -> dict:
+def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: float = 10.0,
+                  scale: bool = False) -> dict:
     """Run every measurement; returns the JSON-ready dict (microseconds unless named otherwise).
-    ``live_seconds``: length of the paced trial of :mod:`experiment.app.bench_live`."""
+    ``live_seconds``: length of the paced trial of :mod:`experiment.app.bench_live`; ``scale``: also the
+    measurements of :mod:`experiment.app.bench_scale` (metrics-only trials, cold start, Dask speed-up)."""
     from experiment.app.bench_live import live_benchmark
     from experiment.devices import SimulatedDevice
     from experiment.operators.population import sample_operator_params
@@ -127,10 +129,29 @@ def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: 
         "control_points": int(ctrl.config.n_control),
         "control_hz": float(1.0 / plant.dt),
         **live_benchmark(live_seconds),
+        **(scale_benchmark() if scale else {}),
+        "recorded_over_unrecorded": float(realtime / realtime_rec),
         "cores": os.cpu_count(),
         "machine": platform.machine(),
         "python": platform.python_version(),
     }
+
+
+def scale_benchmark() -> dict:
+    """The keys of issue #15 that take a minute or more (``navstudy bench --scale``)."""
+    from experiment.app.bench_scale import cold_start_s, dask_speedup_2_workers, metrics_only_realtime_factor
+
+    return {"metrics_only_realtime_factor": metrics_only_realtime_factor()["metrics_only_realtime_factor"],
+            "cold_start_s": cold_start_s()["cold_start_s"],
+            "dask_speedup_2_workers": dask_speedup_2_workers()["dask_speedup_2_workers"]}
+
+
+def _scale_rows(result: dict) -> list[tuple[str, str, str]]:
+    if "cold_start_s" not in result:
+        return []
+    return [("metrics-only trial, real-time factor", f"{result['metrics_only_realtime_factor']:.0f} ×", "target ≥ 500"),
+            ("first trial in a fresh process, empty numba cache", f"{result['cold_start_s']:.1f} s", "target ≤ 10 s"),
+            ("Dask speed-up, 2 workers over 1", f"{result['dask_speedup_2_workers']:.2f} ×", "target ≥ 1.8")]
 
 
 def format_benchmark(result: dict) -> str:
@@ -147,9 +168,11 @@ def format_benchmark(result: dict) -> str:
         ("simulated operator step, p99", f"{result['operator_act_us_p99']:.1f} µs", ""),
         ("real-time factor (no log)", f"{result['realtime_factor']:.0f} ×", "simulated s per wall s, one core"),
         ("real-time factor (with MCAP)", f"{result['realtime_factor_recorded']:.0f} ×", ""),
+        ("recorded ÷ unrecorded trial time", f"{result['recorded_over_unrecorded']:.2f} ×", "target ≤ 1.25"),
         ("log size", f"{result['log_mb_per_minute']:.2f} MB/min", "target ≤ 1.5"),
         ("samples × control points", f"{result['samples']} × {result['control_points']}", ""),
         *live_rows(result),
+        *_scale_rows(result),
         ("machine", f"{result['cores']} cores, {result['machine']}, Python {result['python']}", ""),
     ]
     w = max(len(r[0]) for r in rows)

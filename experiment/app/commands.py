@@ -170,7 +170,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.json and Path(args.json).exists() and not args.force:
         raise UserError(f"--json {args.json} exists; it is not replaced unless you give --force")
     print(f"navstudy bench: measuring (about {25 + args.live_seconds:.0f} s) …", file=sys.stderr)
-    result = run_benchmark(steps=args.steps, live_seconds=args.live_seconds)
+    result = run_benchmark(steps=args.steps, live_seconds=args.live_seconds, scale=args.scale)
     print(format_benchmark(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
@@ -321,6 +321,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="speed of the controller and of a simulated trial")
     p.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
     p.add_argument("--force", action="store_true", help="replace an existing --json file")
+    p.add_argument("--scale", action="store_true", help="also metrics-only trials, the cold start and the Dask "
+                   "speed-up (about 3 minutes more)")
     p.add_argument("--steps", type=_at_least(10), default=3000, help="control steps timed (default 3000, at least 10)")
     p.add_argument("--live-seconds", type=_at_least(1), default=10, metavar="S",
                    help="length of the paced trial with the fake Omega.6 (default 10 s)")
