@@ -172,6 +172,17 @@ class ControllerSection(_Section):
     v_guard: Number = Field(0.0, ge=0.0, le=10.0, description="divisions by v use max(v, v_guard) near the "
                                                             "flatness singularity v = 0, m/s (0: none, older logs)")
     beta: Number = Field(1.0, gt=0.0, le=1000.0, description="feedback gain β of eq. (5)")
+    ekf_update: Literal["first_order", "second_order"] = Field(
+        "first_order", description="the EKF's measurement update: 'first_order' (older logs) or 'second_order' "
+                                   "(the exact mean and covariance of the squared-distance readings of eq. (7))")
+    max_point_step: Number = Field(0.08, gt=0.0, le=10.0, description="largest control-point move of one Euler "
+                                                                       "sub-step of ẋ_c = u_c, m")
+    max_substeps: Whole = Field(8, ge=1, le=64, description="Euler sub-steps per control step at most")
+    rank_eps: Number = Field(1e-9, ge=0.0, le=1.0, description="singular values above it are removed by the "
+                                                             "null-space projectors (Appendix)")
+    sigma0: Number = Field(1e-3, gt=0.0, le=1.0, description="damping of the pseudo-inverse starts below this "
+                                                            "singular value (Appendix)")
+    lambda_max: Number = Field(1e-2, ge=0.0, le=1.0, description="largest damping λ of the pseudo-inverse")
     feedback_projection: Literal["user", "paper"] = Field(
         "user", description="'user': β J₄ (N₃ − N₄) ∇; 'paper': eq. (5) literally (see experiment.control.controller)")
 

@@ -11,7 +11,8 @@ from experiment.protocol import load_protocol
 KEYS = {
     "step_us_median", "step_us_p99", "gradient_us_median", "gradient_fd_us_median", "gradient_speedup",
     "gradient_rel_error", "operator_act_us_median", "operator_act_us_p99", "realtime_factor",
-    "realtime_factor_recorded", "recorded_over_unrecorded", "log_mb_per_minute", "samples", "control_points", "control_hz", "cores",
+    "realtime_factor_recorded", "recorded_over_unrecorded", "log_mb_per_minute", "samples", "control_points",
+    "control_hz", "cores",
 }
 LIVE = {"device_period_us_median", "device_period_us_p99", "control_jitter_ms_p99", "watchdog_ms_max"}
 

@@ -4,6 +4,7 @@ resource bounds; the JSON Schema; ``navstudy protocol``; the module stays light.
 import argparse
 import json
 import math
+import re
 import subprocess
 import sys
 import tomllib
@@ -85,7 +86,7 @@ def test_defaults_are_the_documented_ones():
         (("time_limit_s = 90.0", ""), "f.toml: protocol.time_limit_s: missing (trial time limit, s"),
         (("[rates]", "[extras]\nx = 1\n[rates]"), "f.toml: [extras]: unknown section; the sections are [protocol]"),
         (("[world]\n", ""), "f.toml: protocol.marker_distance: unknown key; the keys of [protocol] are scenario, "
-                             "title, time_limit_s\nf.toml: protocol.measurement_variance: unknown key"),
+                             "title, time_limit_s\nf.toml: protocol.measurement_variance_rate: unknown key"),
         (("weight_full_below = 1.5", "weight_full_below = 3.0"),
          "f.toml: world.weight_full_below: must be less than weight_zero_above = 2.5 (D1 < D2), got 3.0"),
         (("order = [0, 1, 2, 3]", "order = [0, 1, 1, 3]"),
@@ -140,7 +141,8 @@ def test_several_problems_one_line_each():
         "f.toml: path.samples: must be ≥ 16, got 8",
         "f.toml: controller.mu: must be < -1, got 3",
         "f.toml: controller.bta: unknown key; the keys of [controller] are mu, k_coherency, k_regularity, k_length, "
-        "k_user, k_cg, cg_rate_max, point_rate_max, saturation, user_leash, v_min, v_guard, beta, feedback_projection",
+        "k_user, k_cg, cg_rate_max, point_rate_max, saturation, user_leash, v_min, v_guard, beta, ekf_update, "
+        "max_point_step, max_substeps, rank_eps, sigma0, lambda_max, feedback_projection",
     ]
 
 
@@ -231,20 +233,27 @@ def test_user_leash_is_shipped_and_a_protocol_without_it_has_eq_10_as_written():
         parse_protocol(text.replace("user_leash = 1.0", "user_leash = -1.0"), "bad")
 
 
+def _without_the_newer_keys(text: str) -> str:
+    """The shipped protocol as it was written before the noise-density, saturation and filter keys."""
+    text = re.sub(r"(?m)^(saturation|v_guard|ekf_update|measurement_variance_rate) = .*\n", "", text)
+    return re.sub(r"(?m)^actuation_noise_density = .*$", "actuation_noise_std = [0.05, 0.25]", text)
+
+
 def test_the_newer_noise_and_saturation_keys_default_to_what_older_logs_ran_with():
     from experiment.control.saturation import SATURATION_RULES
     from experiment.protocol import ControllerSection
 
-    c, plant = controller_config(load_protocol("power_grid")), plant_config(load_protocol("power_grid"))
-    assert (c.saturation, c.v_guard, c.measurement_variance_rate, plant.actuation_noise_density) == (
-        "uniform", 0.0, None, None)
-    text = GOOD.replace("beta = 1.0", 'beta = 1.0\nsaturation = "stack"\nv_guard = 0.01').replace(
-        "actuation_noise_std = [0.05, 0.25]",
-        "actuation_noise_std = [0.05, 0.25]\nactuation_noise_density = [0.05, 1.25]\nmeasurement_variance_rate = 20")
-    p = parse_protocol(text, "newer.toml")
-    c, plant = controller_config(p), plant_config(p)
-    assert (c.saturation, c.v_guard, c.measurement_variance_rate, plant.actuation_noise_density) == (
-        "stack", 0.01, 20.0, (0.05, 1.25))
+    older = parse_protocol(_without_the_newer_keys(GOOD), "older.toml")
+    c, plant = controller_config(older), plant_config(older)
+    assert (c.saturation, c.v_guard, c.measurement_variance_rate, plant.actuation_noise_density, c.ekf_update) == (
+        "uniform", 0.0, None, None, "first_order")
+    assert (c.max_point_step, c.max_substeps, c.rank_eps, c.sigma0, c.lambda_max) == (0.08, 8, 1e-9, 1e-3, 1e-2)
+    shipped = load_protocol("power_grid")
+    c, plant = controller_config(shipped), plant_config(shipped)
+    assert (c.saturation, c.v_guard, c.measurement_variance_rate, plant.actuation_noise_density, c.ekf_update) == (
+        "stack", 0.01, 20.0, (1.25e-4, 3.125e-3), "second_order")
+    # the density is exactly the older per-step std at 20 Hz: σ² = q / dt
+    assert np.allclose(np.sqrt(np.array(plant.actuation_noise_density) / plant.dt), [0.05, 0.25], rtol=1e-12)
     assert set(ControllerSection.model_fields["saturation"].annotation.__args__) == set(SATURATION_RULES)
 
 
