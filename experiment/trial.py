@@ -187,6 +187,8 @@ def _write_step(writer: TrialWriter, t_ns: int, state, ctrl: Controller, conditi
         s=state.ctrl.s, usr=o.usr, usr_desired=state.ctrl.usr_desired, feedback=o.feedback,
         feedback_mode=condition.feedback, schatten_norm=math.exp(o.log_schatten),
         v=state.last_inputs[0], omega=state.last_inputs[1], loop_length=o.loop_length))
+    if state.quality is not None:
+        writer.write(lf.TOPIC_DIAGNOSTICS, t_ns, lf.diagnostics(state.quality, o.cap_task, o.cap_scale, o.substeps))
 
 
 def _write_events(writer: TrialWriter, t_ns: int, events) -> None:

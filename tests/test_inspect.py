@@ -50,11 +50,17 @@ def test_inspect_a_complete_trial(files, capsys):
     assert info["duration_s"] == pytest.approx(6.0)
     assert {t: c["messages"] for t, c in info["channels"].items()} == {t: len(m) for t, m in log.messages.items()}
     assert info["channels"][lf.TOPIC_TRUTH_POSE]["schema"] == "foxglove.PoseInFrame"
-    assert info["metrics"] == log.payloads(lf.TOPIC_OUTCOME)[0] and info["metrics_from"].startswith("logged")
+    assert info["metrics_from"].startswith("logged")
+    beside = {k: v for k, v in info["metrics"].items() if k not in log.payloads(lf.TOPIC_OUTCOME)[0]}
+    assert {k: v for k, v in info["metrics"].items() if k not in beside} == log.payloads(lf.TOPIC_OUTCOME)[0]
+    nees = [m["nees"] for m in log.payloads(lf.TOPIC_DIAGNOSTICS)]  # beside λ_min: from /controller/diagnostics
+    assert beside["nees_mean"] == pytest.approx(sum(nees) / len(nees)) and len(nees) == 6 * 20
+    assert set(beside) == {"lambda_min_position_info_mean", "nees_mean", "nees_median", "heading_error_mean_rad",
+                           "cap_higher_task_fraction"}
     assert cli.main(["inspect", str(p)]) == 0
     text = capsys.readouterr().out
     for needle in ("P42", "power_grid", "CG-V", "complete", "/estimate/covariance", "mean λ_min(P⁻¹)",
-                   "switches activated", "6.00 s"):
+                   "switches activated", "6.00 s", "mean NEES (3 if consistent)"):
         assert needle in text, needle
 
 

@@ -53,6 +53,7 @@ def test_every_channel_has_a_schema_with_a_name_and_described_fields():
         "/task/events",
         "/trial/outcome",
         "/live/timing",
+        "/controller/diagnostics",
     }
     for _topic, (name, schema) in lf.CHANNELS.items():
         assert lf.SCHEMAS[name] is schema

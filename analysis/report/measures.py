@@ -32,6 +32,7 @@ class MetricSpec:
     source: str = "trials"  # or "questionnaire"
     fig_title: str = ""  # matplotlib text (mathtext) when it differs from the title
     only: str | None = None  # scenario kind it applies to
+    caveat: str = ""  # a sentence a reader needs beside the result
 
 
 METRIC_SPECS: tuple[MetricSpec, ...] = (
@@ -42,6 +43,9 @@ METRIC_SPECS: tuple[MetricSpec, ...] = (
         "Mean λ_min(P⁻¹)",
         r"mean $\lambda_{\min}(\mathbf{P}^{-1})$",
         fig_title=r"Mean $\lambda_{\min}(\mathbf{P}^{-1})$",
+        caveat="λ_min(P⁻¹) is the filter's own belief and mixes m⁻² with rad⁻²: an overconfident filter (mean NEES "
+               "well above 3) reports high information with a large true error, so read it beside the position-only "
+               "λ_min, the mean NEES and the true estimation error in the table of secondary measures.",
     ),
     MetricSpec("tile_difference", "none", "Tile difference", "tiles: estimated − real", only="monitoring"),
     MetricSpec("perceived_effectiveness", "sqrt", "Perceived effectiveness", "rating (0–10)", source="questionnaire"),
@@ -51,6 +55,11 @@ SECONDARY = (
     ("estimation_error_mean_m", "mean estimation error (m)"),
     ("path_length_m", "path length (m)"),
     ("operator_effort", "operator effort ∫‖u_h‖dt (m)"),
+    ("lambda_min_position_info_mean", "mean λ_min, position only (m⁻²)"),
+    ("nees_mean", "mean NEES (3 for a consistent filter)"),
+    ("nees_median", "median NEES"),
+    ("heading_error_mean_rad", "mean heading error (rad)"),
+    ("cap_higher_task_fraction", "share of steps a higher task gave way to the speed cap"),
     ("switches_activated", "switches activated"),
     ("tiles_real", "tiles visited, real robot"),
     ("tiles_estimated", "tiles visited, estimated robot"),

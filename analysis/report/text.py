@@ -76,6 +76,7 @@ class MetricText:
     friedman: str = ""
     tables: dict[str, Table] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    caveat: str = ""
 
 
 @dataclass(frozen=True)
@@ -229,6 +230,7 @@ def metric_text(m: MetricResult, saved: figures.Saved | None) -> MetricText:
         "title": spec.title,
         "name": spec.name,
         "figure": None if saved is None else image(saved, alt),
+        "caveat": spec.caveat,
     }
     if "error" in rep:
         return MetricText(**head, error=rep["error"])

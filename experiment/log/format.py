@@ -422,6 +422,41 @@ LIVE_TIMING_SCHEMA = _obj(
 NAVSTUDY_SCHEMAS[LIVE_TIMING_SCHEMA["title"]] = SCHEMAS[LIVE_TIMING_SCHEMA["title"]] = LIVE_TIMING_SCHEMA
 CHANNELS[TOPIC_LIVE_TIMING] = ("navstudy.LiveTiming", LIVE_TIMING_SCHEMA)
 
+# Beside λ_min(P⁻¹), what a reader needs to trust it, and the priority order under the speed cap: one
+# message per control step. Files made before the topic existed do not have it (see ADDED_TOPICS).
+TOPIC_DIAGNOSTICS = "/controller/diagnostics"
+DIAGNOSTICS_SCHEMA = _obj(
+    "navstudy.Diagnostics",
+    "Per control step: the estimate's quality against the truth (never used for control) and the speed cap.",
+    {
+        "nees": _num("Normalised estimation error squared eᵀ P⁻¹ e (χ²(3), mean 3, for a consistent filter)."),
+        "position_error_m": _num("‖true − estimated position‖, m."),
+        "heading_error_rad": _num("|true − estimated heading|, wrapped, rad."),
+        "lambda_min_position_info": _num("1/λ_max of the position block of P: the information about the position "
+                                         "alone, m⁻²."),
+        "cap_task": {"type": "integer", "minimum": 0, "maximum": 5,
+                     "description": "The most important task the speed cap scaled (0 none, 5 only the CG ascent, "
+                                    "1–4 a task of Problem 1 gave way)."},
+        "cap_scale": _num("The factor that task's rate was scaled by."),
+        "substeps": {"type": "integer", "minimum": 1, "description": "Euler sub-steps of ẋ_c = u_c taken."},
+    },
+)
+NAVSTUDY_SCHEMAS[DIAGNOSTICS_SCHEMA["title"]] = SCHEMAS[DIAGNOSTICS_SCHEMA["title"]] = DIAGNOSTICS_SCHEMA
+CHANNELS[TOPIC_DIAGNOSTICS] = ("navstudy.Diagnostics", DIAGNOSTICS_SCHEMA)
+
+ADDED_TOPICS: tuple[str, ...] = (TOPIC_DIAGNOSTICS,)
+"""Topics this build writes that files of earlier builds do not have: replay --verify of such a file does not
+count their absence as a difference (it says so)."""
+
+
+def diagnostics(quality: Any, cap_task: int, cap_scale: float, substeps: int) -> dict:
+    """The /controller/diagnostics payload (``quality``: an experiment.control.ekf.EstimateQuality)."""
+    return {"nees": float(quality.nees), "position_error_m": float(quality.position_error),
+            "heading_error_rad": float(quality.heading_error),
+            "lambda_min_position_info": float(quality.lambda_min_position_info),
+            "cap_task": int(cap_task), "cap_scale": float(cap_scale), "substeps": int(substeps)}
+
+
 PER_STEP_TOPICS = (
     TOPIC_TRUTH_POSE,
     TOPIC_ESTIMATE_POSE,

@@ -32,6 +32,12 @@ Metric definitions (one control step = the median spacing of the per-step messag
 ``operator_effort``
     ∫‖u_h‖ dt with each command held for its step: Σ ‖u_h,k‖ (t_{k+1} − t_k), the last command for
     one control step.
+``lambda_min_position_info_mean``, ``nees_mean``, ``nees_median``, ``heading_error_mean_rad``
+    from ``/controller/diagnostics``: the mean of 1/λ_max(P_xy) (the information about the position alone —
+    λ_min(P⁻¹) mixes m⁻² with rad⁻²), the mean and median NEES eᵀP⁻¹e (3 for a consistent filter; an
+    overconfident filter reports a high λ_min(P⁻¹) with a large true error), the mean heading error.
+``cap_higher_task_fraction``
+    the share of control steps in which the speed cap made a task of Problem 1 give way (``cap_task`` 1–4).
 
 Cross-check tolerances: counts exactly; completion times within one control step (the outcome may
 interpolate the event time inside the step); everything else to a relative 1e-6.
@@ -90,6 +96,7 @@ METRIC_TOPICS: tuple[str, ...] = (
     lf.TOPIC_OPERATOR_COMMAND,
     lf.TOPIC_TASK_EVENTS,
     lf.TOPIC_OUTCOME,
+    lf.TOPIC_DIAGNOSTICS,
 )
 
 
@@ -129,6 +136,12 @@ METRICS: tuple[str, ...] = (
     "estimation_error_mean_m",
     "path_length_m",
     "operator_effort",
+    # beside λ_min(P⁻¹), from /controller/diagnostics (NaN for files made before it existed)
+    "lambda_min_position_info_mean",
+    "nees_mean",
+    "nees_median",
+    "heading_error_mean_rad",
+    "cap_higher_task_fraction",
 )
 
 # --------------------------------------------------------------------------------------------------
@@ -291,6 +304,7 @@ def compute_metrics(log: LogData) -> TrialMetrics:
         notes.append(f"the log ends at {last:.3f} s, before the time limit ({limit:g} s), with no done event")
     _estimation_metrics(log, v, notes)
     _motion_metrics(log, step, v, notes)
+    v.update(diagnostic_metrics(log.topic(lf.TOPIC_DIAGNOSTICS)))
     if outcome is None:
         notes.append("no /trial/outcome message: nothing to cross-check")
     else:
@@ -396,6 +410,27 @@ def _estimation_metrics(log: LogData, v: dict, notes: list[str]) -> None:
         pt, pe = pt[it], pe[ie]
         notes.append(f"the two pose topics share {it.size} of {len(truth)}/{len(est)} log times")
     v["estimation_error_mean_m"] = mean_estimation_error(pt, pe)
+
+
+DIAGNOSTIC_METRICS = ("lambda_min_position_info_mean", "nees_mean", "nees_median", "heading_error_mean_rad",
+                      "cap_higher_task_fraction")
+
+
+def diagnostic_metrics(diag: Topic) -> dict[str, float]:
+    """What a reader needs beside λ_min(P⁻¹), from /controller/diagnostics ({} for a file without it): the
+    position-only information, the filter's consistency (NEES: mean, and median against its heavy tail),
+    the heading error, and the share of steps in which the speed cap made a task of Problem 1 give way."""
+    if not len(diag):
+        return {}
+    col = {k: np.array([float(p[k]) for p in diag.payloads]) for k in
+           ("lambda_min_position_info", "nees", "heading_error_rad", "cap_task")}
+    return {
+        "lambda_min_position_info_mean": float(col["lambda_min_position_info"].mean()),
+        "nees_mean": float(col["nees"].mean()),
+        "nees_median": float(np.median(col["nees"])),
+        "heading_error_mean_rad": float(col["heading_error_rad"].mean()),
+        "cap_higher_task_fraction": float(((col["cap_task"] >= 1) & (col["cap_task"] <= 4)).mean()),
+    }
 
 
 def _motion_metrics(log: LogData, step: float, v: dict, notes: list[str]) -> None:

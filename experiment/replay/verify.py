@@ -48,7 +48,7 @@ from experiment.devices import InputExhaustedError, ReplayDevice
 from experiment.errors import UserError
 from experiment.log import format as lf
 from experiment.log.format import partial_path
-from experiment.log.metrics import COUNT_METRICS, METRIC_TOPICS, compute_metrics, log_data
+from experiment.log.metrics import COUNT_METRICS, METRIC_TOPICS, compute_metrics, diagnostic_metrics, log_data
 from experiment.log.reader import CorruptLogError, TrialLog, read_trial
 from experiment.operators.model import Command, Observation
 from experiment.protocol import Protocol, ProtocolError, parse_protocol
@@ -238,7 +238,8 @@ def trial_metrics(log: TrialLog) -> tuple[dict, str]:
     """
     outcome = log.payloads(lf.TOPIC_OUTCOME)
     if outcome:
-        return dict(outcome[-1]), "logged (/trial/outcome)"
+        beside = diagnostic_metrics(log_data(log, (lf.TOPIC_DIAGNOSTICS,)).topic(lf.TOPIC_DIAGNOSTICS))
+        return {**outcome[-1], **beside}, "logged (/trial/outcome; beside λ_min from /controller/diagnostics)"
     md = log.metadata
     data = log_data(log, METRIC_TOPICS)
     recomputed = compute_metrics(data)
@@ -273,6 +274,11 @@ METRIC_ROWS: tuple[tuple[str, str, str], ...] = (
     ("estimation_error_mean_m", "mean estimation error [m]", "{:.4f}"),
     ("path_length_m", "path length [m]", "{:.2f}"),
     ("operator_effort", "operator effort ∫|u_h| dt [m]", "{:.2f}"),
+    ("lambda_min_position_info_mean", "mean λ_min, position only [m⁻²]", "{:.2f}"),
+    ("nees_mean", "mean NEES (3 if consistent)", "{:.2f}"),
+    ("nees_median", "median NEES", "{:.2f}"),
+    ("heading_error_mean_rad", "mean heading error [rad]", "{:.4f}"),
+    ("cap_higher_task_fraction", "steps a higher task gave way", "{:.1%}"),
 )
 """(key, label, format) of the metrics shown by inspect and counterfactual, in order."""
 
@@ -554,6 +560,9 @@ def _comparable(log: TrialLog, resim_msgs: dict, exhausted: bool, steps: int) ->
     stopped live trial are set aside, and said so; /live/timing (the wall clock's) is never compared."""
     logged_msgs = dict(log.messages)
     notes = []
+    for topic in lf.ADDED_TOPICS:
+        if topic not in logged_msgs and resim_msgs.pop(topic, None):
+            notes.append(f"this build also writes {topic}, which the log predates (not compared)")
     if logged_msgs.pop(lf.TOPIC_LIVE_TIMING, None) is not None:
         notes.append(f"{lf.TOPIC_LIVE_TIMING} measures the wall clock of the live run (not compared)")
     resim_msgs.pop(lf.TOPIC_LIVE_TIMING, None)

@@ -23,7 +23,7 @@ from analysis.report.trial_table import (
     representative,
 )
 from experiment.log import format as lf
-from experiment.log.metrics import METRICS, Events, Layout, compute_metrics, protocol_layout
+from experiment.log.metrics import DIAGNOSTIC_METRICS, METRICS, Events, Layout, compute_metrics, protocol_layout
 from experiment.log.reader import read_log, read_trial
 
 
@@ -76,6 +76,9 @@ def test_recomputed_metrics_equal_the_known_values(study, table):
     merged = df.merge(study.expected, on=["participant", "scenario", "condition", "file"], suffixes=("", "_known"))
     assert len(merged) == len(df)
     for m in METRICS:
+        if f"{m}_known" not in merged:  # the diagnostics' metrics: these synthetic logs have no such topic
+            assert m in DIAGNOSTIC_METRICS and merged[m].isna().all(), m
+            continue
         got = merged[m].astype(float).to_numpy()
         known = merged[f"{m}_known"].astype(float).to_numpy()
         np.testing.assert_allclose(got, known, rtol=1e-9, atol=1e-12, err_msg=m)
