@@ -167,7 +167,7 @@ def test_navstudy_trial_with_the_omega6_and_the_force_is_off_at_the_end(fake_sdk
              f"library={fake_sdk_path}", "--protocol", str(tmp_path / "p.toml"), "--out", str(tmp_path), env=env)
     assert r.returncode == 0, r.stderr
     calls, max_norm, fx, fy, fz, enabled, is_open = log.read_text().split()
-    assert int(calls) > 1000 and 0 < float(max_norm) <= 5.0 + 1e-9  # about 1 kHz; the CG-H force (≤ force_max), rendered
+    assert int(calls) > 1000 and 0 < float(max_norm) <= 5.0 + 1e-9  # ~1 kHz; the CG-H force (≤ force_max)
     assert (float(fx), float(fy), float(fz), enabled, is_open) == (0.0, 0.0, 0.0, "0", "0")
     r = _cli("devices", "--device", "omega6", env={"NAVSTUDY_DHD_LIBRARY": str(fake_sdk_path)})
     assert r.returncode == 0 and "omega6  yes" in r.stdout and "1 device(s) connected" in r.stdout
