@@ -247,9 +247,9 @@ def run_trial(
     raised on.
     """
     try:
-        return _run_trial(protocol, condition, seed, device, out=out, info=info, progress=progress,
-                          wall_clock_start=wall_clock_start, fsync=fsync, pause_prompt=pause_prompt,
-                          station=station)
+        condition = get_condition(condition) if isinstance(condition, str) else condition
+        writer = _open_writer(protocol, condition, seed, device, out, info, wall_clock_start, fsync)
+        return _drive(_Loop(protocol, condition, seed, device, writer, station, pause_prompt), progress)
     finally:
         device.close()  # force off, whatever happened (closing twice is harmless)
 
@@ -420,24 +420,9 @@ class _Loop:
         return outcome, w.close()
 
 
-def _run_trial(
-    protocol: Protocol,
-    condition: Condition | str,
-    seed: int,
-    device: InputDevice,
-    *,
-    out: Path | None = None,
-    info: TrialInfo = TrialInfo(),
-    progress: Callable[[float, float], None] | None = None,
-    wall_clock_start: str | None = None,
-    fsync: bool = True,
-    pause_prompt: Callable[[str], str] | None = None,
-    station=None,
-) -> TrialResult:
-    """:func:`run_trial` without the guarantee that the device is closed."""
-    condition = get_condition(condition) if isinstance(condition, str) else condition
-    writer = _open_writer(protocol, condition, seed, device, out, info, wall_clock_start, fsync)
-    loop = _Loop(protocol, condition, seed, device, writer, station, pause_prompt)
+def _drive(loop: _Loop, progress: Callable[[float, float], None] | None) -> TrialResult:
+    """Run the loop to its end and close its file; a stopped trial is marked (:func:`_mark_stopped`)."""
+    writer, device = loop.writer, loop.device
     wall0 = time.perf_counter()
     try:
         with loop.live if loop.live is not None else contextlib.nullcontext():

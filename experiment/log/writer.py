@@ -281,16 +281,3 @@ def _rename_no_clobber(src: Path, dst: Path) -> None:
     os.unlink(src)
 
 
-def _rename_no_clobber(src: Path, dst: Path) -> None:
-    """Rename ``src`` to ``dst`` atomically, raising FileExistsError rather than replacing ``dst``."""
-    clash = f"{dst} appeared while the trial was being written; the finished log is kept as {src}"
-    try:
-        os.link(src, dst)  # atomic, and fails if dst exists
-    except FileExistsError:
-        raise FileExistsError(clash) from None
-    except OSError:  # no hard links here (some network / FAT file systems)
-        if dst.exists():
-            raise FileExistsError(clash) from None
-        os.replace(src, dst)
-        return
-    os.unlink(src)
