@@ -4,59 +4,16 @@ Chromium driven by Playwright (the distribution's /usr/bin/chromium; never a dow
 from __future__ import annotations
 
 import os
-import re
-import threading
-import time
 
 import pytest
+from stationkit import Background, short_protocol, wait_until  # noqa: F401 (the tests' helpers)
 
-from experiment.protocol import load_protocol, parse_protocol
+from experiment.protocol import load_protocol
 from experiment.station import open_station
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-
-
-def short_protocol(scenario: str = "power_grid", seconds: float = 3.0):
-    """The shipped protocol of ``scenario`` with a time limit of ``seconds``."""
-    p = load_protocol(scenario)
-    text = re.sub(r"(?m)^time_limit_s\s*=.*$", f"time_limit_s = {seconds}", p.text)
-    return parse_protocol(text, f"<{scenario}, {seconds} s>")
-
-
-def wait_until(predicate, timeout: float = 10.0, what: str = "the condition"):
-    """Poll ``predicate`` until it is truthy (returns its value); fail after ``timeout`` s."""
-    end = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
-
-
-class Background:
-    """Runs ``fn`` in a thread; :meth:`result` joins and re-raises what it raised."""
-
-    def __init__(self, fn, *args, **kwargs):
-        self.value = self.error = None
-        self.thread = threading.Thread(target=self._run, args=(fn, args, kwargs), daemon=True)
-        self.thread.start()
-
-    def _run(self, fn, args, kwargs):
-        try:
-            self.value = fn(*args, **kwargs)
-        except BaseException as exc:  # handed to result()
-            self.error = exc
-
-    def result(self, timeout: float = 30.0):
-        self.thread.join(timeout)
-        assert not self.thread.is_alive(), "the background call did not finish"
-        if self.error is not None:
-            raise self.error
-        return self.value
 
 
 @pytest.fixture(scope="session")

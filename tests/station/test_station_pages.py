@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import Background, short_protocol, wait_until
+from stationkit import Background, short_protocol, wait_until
 
 from experiment.control.conditions import CONDITIONS
 from experiment.devices import SimulatedDevice, TrialAborted

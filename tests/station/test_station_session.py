@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from conftest import Background, wait_until
+from stationkit import Background, wait_until
 from websockets.sync.client import connect
 
 from experiment.app.station_commands import browser_questionnaire

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import Background, wait_until
+from stationkit import Background, wait_until
 
 from experiment.control.conditions import CONDITIONS, get_condition
 from experiment.devices.base import TrialAborted
