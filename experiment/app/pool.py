@@ -83,6 +83,28 @@ def metrics_trial(task: TrialTask) -> dict[str, Any]:
     return run_trial(protocol, task.condition, task.seed, device, out=None).outcome
 
 
+VALIDATION_KIND = "validation-trial"
+
+
+@dataclass(frozen=True)
+class ValidationTrial(TrialTask):
+    """A power pool's metrics-only trial whose result also holds what the simulated participant lived
+    through (so it is cached under a kind of its own)."""
+
+    def key(self) -> str:
+        return content_key(VALIDATION_KIND, trial_inputs(self))
+
+
+def validation_trial(task: ValidationTrial) -> dict:
+    """Run one trial without a file: ``{"outcome": the /trial/outcome payload, "experience": …}``."""
+    from experiment.trial import run_trial
+
+    protocol = _protocol(task.protocol_text)
+    device = SimulatedDevice(task.operator, protocol.kind.kind, task.operator_seed, label="simulated")
+    outcome = run_trial(protocol, task.condition, task.seed, device, out=None).outcome
+    return {"outcome": outcome, "experience": device.experience().to_dict()}
+
+
 @dataclass(frozen=True)
 class PoolSpec:
     """A pool: the scenarios' protocol texts (study order), the conditions, the seed, its size, fixed operator

@@ -23,7 +23,6 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +31,6 @@ import pandas as pd
 
 from experiment.errors import UserError
 
-KIND = "validation-trial"
 CONDITIONS = ("N", "CG-N", "CG-V", "CG-H")
 SCENARIOS = ("power_grid", "infrastructure_monitoring")
 SUBJECT, WITHIN = "participant", "condition"
@@ -60,40 +58,6 @@ CONTEXT = {  # condition means shown under the table: (scenario, column, label)
 }
 
 
-@dataclass(frozen=True)
-class ValidationTrial:
-    """One metrics-only trial and everything it depends on (picklable; :meth:`key` names it)."""
-
-    protocol_text: str
-    condition: str
-    seed: int
-    operator: Any  # OperatorParams
-    operator_seed: int
-    build: str
-
-    def key(self) -> str:
-        from experiment.app.engine import content_key
-
-        return content_key(KIND, {"protocol": self.protocol_text, "condition": self.condition, "seed": int(self.seed),
-                                  "operator": asdict(self.operator), "operator_seed": int(self.operator_seed),
-                                  "build": self.build})
-
-
-def validation_trial(task: ValidationTrial) -> dict:
-    """Run one trial without a file: ``{"outcome": the /trial/outcome payload, "experience": …}``."""
-    from experiment.devices import SimulatedDevice
-    from experiment.protocol import parse_protocol
-    from experiment.trial import run_trial
-
-    class Device(SimulatedDevice):
-        def experience(self):
-            return self._operator.experience()
-
-    protocol = parse_protocol(task.protocol_text, "<validation protocol>")
-    kind = "power_grid" if protocol.scenario == "power_grid" else "monitoring"
-    device = Device(task.operator, kind, task.operator_seed, label="simulated")
-    outcome = run_trial(protocol, task.condition, task.seed, device, out=None).outcome
-    return {"outcome": outcome, "experience": device.experience().to_dict()}
 
 
 def population_tasks(seed: int, n: int, protocols: dict[str, str], build: str,
@@ -101,6 +65,7 @@ def population_tasks(seed: int, n: int, protocols: dict[str, str], build: str,
     """``(pseudonym, scenario, condition, task)`` for every trial of one population (``overrides`` fix operator
     parameters for everyone, e.g. for a sensitivity run; the other draws do not change)."""
     from experiment.app.demo import person_seed
+    from experiment.app.pool import ValidationTrial
     from experiment.operators.population import sample_operator_params
     from participants.counterbalance import trial_seed
 
@@ -160,6 +125,7 @@ def run_validation(engine: Any, seeds: list[int], n: int, log=print, *, operator
     from analysis.report.paper import compare
     from experiment import build_id
     from experiment.app.engine import Job
+    from experiment.app.pool import VALIDATION_KIND, validation_trial
     from experiment.protocol import load_protocol
 
     protocols = {name: load_protocol(name).text for name in SCENARIOS}
@@ -169,7 +135,7 @@ def run_validation(engine: Any, seeds: list[int], n: int, log=print, *, operator
         t0 = time.perf_counter()
         tasks = population_tasks(seed, n, protocols, build, operator)
         jobs = [Job(t.key(), validation_trial, (t,), f"seed {seed}: {w} {s} {c}") for w, s, c, t in tasks]
-        results = engine.run(KIND, jobs, desc=f"seed {seed}: trials")
+        results = engine.run(VALIDATION_KIND, jobs, desc=f"seed {seed}: trials")
         trials, ratings = population_tables(seed, tasks, results, rater)
         reports = population_results(trials, ratings)
         comparisons = compare(reports)
