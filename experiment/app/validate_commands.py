@@ -24,12 +24,14 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from experiment.errors import UserError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 CONDITIONS = ("N", "CG-N", "CG-V", "CG-H")
 SCENARIOS = ("power_grid", "infrastructure_monitoring")
@@ -83,6 +85,8 @@ def population_tasks(seed: int, n: int, protocols: dict[str, str], build: str,
 def population_tables(seed: int, tasks: list, results: list[dict],
                       rater_overrides: dict[str, float] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The trials (outcome + experience) and the ratings of one population (``rater_overrides`` fix attitudes)."""
+    import pandas as pd
+
     from experiment.app.demo import person_seed
     from experiment.operators.experience import Experience
     from experiment.operators.ratings import rate_session, rater_seed, sample_rater_params
@@ -195,6 +199,8 @@ def _means(pop: dict, scenario: str, column: str) -> str:
 
 def write_outputs(out: Path, result: dict) -> list[Path]:
     """validation.md, validation.json, trials.csv, ratings.csv in ``out``."""
+    import pandas as pd
+
     out.mkdir(parents=True, exist_ok=True)
     pops = result["populations"]
     doc = {"participants": result["participants"], "seeds": result["seeds"], "build": result["build"],
