@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from experiment import build_id
+from experiment import trial_messages as messages
 from experiment.control.conditions import Condition, get_condition
 from experiment.control.controller import Controller
 from experiment.control.ekf import lambda_min_information
@@ -47,7 +48,7 @@ from experiment.operators.model import Observation
 from experiment.protocol import Protocol
 from experiment.world.configure import controller_config, plant_config
 from experiment.world.plant import advance, initial_state
-from experiment.world.scenarios import PowerGridState, make_state
+from experiment.world.scenarios import make_state
 
 
 @dataclass(frozen=True)
@@ -88,41 +89,6 @@ def rendered_feedback(protocol: Protocol, condition: Condition, feedback: np.nda
             force = force * (fb.force_max / size)
         return None, force
     return None, None
-
-
-def _scene(t_ns, protocol, scenario_state, ctrl, state, usr, arrow, full: bool) -> dict:
-    """The /scene update: static things only when ``full``; the moving ones every time."""
-    grey, green, red, blue = lf.color(0.5, 0.5, 0.5), lf.color(0.1, 0.7, 0.2), lf.color(0.85, 0.1, 0.1), lf.color(
-        0.1, 0.3, 0.9)
-    ents = []
-    if full:
-        ents.append(lf.scene_entity(t_ns, "markers", spheres=[
-            lf.sphere(x, y, 0.12, lf.color(0, 0, 0)) for x, y in ctrl.config.sensor.markers]))
-    if isinstance(scenario_state, PowerGridState):
-        disp = scenario_state.display()
-        cubes = []
-        for i, (x, y) in enumerate(disp.positions):
-            col = green if disp.activated[i] else (red if i == disp.next_index else grey)
-            cubes.append(lf.cube(x, y, (0.3, 0.3, 0.02), col))
-        ents.append(lf.scene_entity(t_ns, "switches", cubes=cubes))
-    elif full or t_ns == 0:
-        disp = scenario_state.display()
-        ents.append(lf.scene_entity(t_ns, "tiles", cubes=[
-            lf.cube(x, y, (0.45, 0.45, 0.01), red if v else lf.color(0.8, 0.8, 0.8, 0.6))
-            for (x, y), v in zip(disp.tile_centres, disp.visited, strict=True)],
-            metadata={"shown": "tiles visited by the estimated robot"}))
-    q_hat, q = state.ekf.q, state.q_true
-    ents.append(lf.scene_entity(t_ns, "path", lines=[lf.line(ctrl.path_samples(state.ctrl), blue, closed=True)]))
-    ents.append(lf.scene_entity(t_ns, "estimated_robot", arrows=[lf.arrow(q_hat[0], q_hat[1], q_hat[2], 0.3, blue)],
-                                metadata={"shown": "yes"}))
-    ents.append(lf.scene_entity(t_ns, "true_robot", arrows=[
-        lf.arrow(q[0], q[1], q[2], 0.3, lf.color(0.9, 0.5, 0.0, 0.6))], metadata={"shown": "no (hidden)"}))
-    ents.append(lf.scene_entity(t_ns, "controlled_point", spheres=[lf.sphere(usr[0], usr[1], 0.1, green)]))
-    if arrow is not None:
-        size = float(np.hypot(*arrow))
-        ents.append(lf.scene_entity(t_ns, "arrow", arrows=[
-            lf.arrow(usr[0], usr[1], math.atan2(arrow[1], arrow[0]), size, green)]))
-    return lf.scene_update(t_ns, *ents)
 
 
 @dataclass
@@ -173,32 +139,6 @@ def _outcome(protocol: Protocol, condition: Condition, scen, k: int, dt: float, 
     }
     outcome.update(scen.outcome())
     return outcome
-
-
-def _write_step(writer: TrialWriter, t_ns: int, state, ctrl: Controller, condition: Condition, lam: float,
-                u_h: np.ndarray, device_name: str, shown_force: np.ndarray, ended: bool) -> None:
-    """The per-step topics (poses, covariance, the operator's command, the controller's state)."""
-    q, qh, o = state.q_true, state.ekf.q, state.last_output
-    writer.write(lf.TOPIC_TRUTH_POSE, t_ns, lf.pose_in_frame(t_ns, q[0], q[1], q[2]))
-    writer.write(lf.TOPIC_ESTIMATE_POSE, t_ns, lf.pose_in_frame(t_ns, qh[0], qh[1], qh[2]))
-    writer.write(lf.TOPIC_COVARIANCE, t_ns, lf.covariance(state.ekf.P, lam))
-    writer.write(lf.TOPIC_OPERATOR_COMMAND, t_ns, lf.operator_command(u_h, device_name, shown_force, ended))
-    writer.write(lf.TOPIC_CONTROLLER_STATE, t_ns, lf.controller_state(
-        s=state.ctrl.s, usr=o.usr, usr_desired=state.ctrl.usr_desired, feedback=o.feedback,
-        feedback_mode=condition.feedback, schatten_norm=math.exp(o.log_schatten),
-        v=state.last_inputs[0], omega=state.last_inputs[1], loop_length=o.loop_length))
-    if state.quality is not None:
-        writer.write(lf.TOPIC_DIAGNOSTICS, t_ns, lf.diagnostics(state.quality, o.cap_task, o.cap_scale, o.substeps))
-
-
-def _write_events(writer: TrialWriter, t_ns: int, events) -> None:
-    for ev in events:
-        writer.write(lf.TOPIC_TASK_EVENTS, t_ns, lf.task_event(ev.kind, ev.index, ev.by, ev.x, ev.y))
-        what = "switch" if ev.kind == "switch_activated" else "tile"
-        writer.write(lf.TOPIC_EVENTS, t_ns, lf.log_message(
-            t_ns, "INFO", f"{what} {ev.index} {ev.kind.split('_')[1]} by the {ev.by} robot", what))
-    if events:
-        writer.event_flush()
 
 
 def _end_device(device: InputDevice) -> None:
@@ -318,7 +258,8 @@ class _Loop:
         w.write(lf.TOPIC_TASK_EVENTS, 0, lf.task_event("trial_started", by=""))
         w.write(lf.TOPIC_EVENTS, 0, lf.log_message(0, "INFO", f"trial started: {protocol.scenario}, "
                                                    f"condition {self.condition.name}", "trial"))
-        w.write(lf.TOPIC_SCENE, 0, _scene(0, protocol, self.scen, self.ctrl, self.state, self.usr, self.arrow, True))
+        w.write(lf.TOPIC_SCENE, 0, messages.scene_update(0, protocol, self.scen, self.ctrl, self.state, self.usr,
+                                                         self.arrow, True))
 
     def observe(self) -> Observation:
         """What the participant sees now (and the station's pages, when there is one)."""
@@ -357,21 +298,8 @@ class _Loop:
         return events
 
     def record(self, u_h: np.ndarray, shown_force: np.ndarray, ended: bool, events: list) -> None:
-        w, k, r = self.writer, self.k, self.rates
-        if w is None:
-            return
-        t_ns = self.t_ns
-        _write_step(w, t_ns, self.state, self.ctrl, self.condition, self.tally.lam[k - 1], u_h, self.device.name,
-                    shown_force, ended)
-        if k % r.path_every == 0:
-            ctrl_state = self.state.ctrl
-            w.write(lf.TOPIC_PATH, t_ns, lf.path(ctrl_state.control_points, self.ctrl.path_samples(ctrl_state)))
-        if k % r.scene_every == 0 or events:
-            w.write(lf.TOPIC_SCENE, t_ns, _scene(t_ns, self.protocol, self.scen, self.ctrl, self.state, self.usr,
-                                                 self.arrow, k % r.static_every == 0))
-        _write_events(w, t_ns, events)
-        if self.live is not None and self.live.report_due(k):
-            w.write(lf.TOPIC_LIVE_TIMING, t_ns, self.live.report())
+        if self.writer is not None:
+            messages.record_step(self, u_h, shown_force, ended, events)
 
     def done(self, ended: bool) -> bool:
         """True when the scenario is done (the switches) or the operator ended a scenario that allows it."""
