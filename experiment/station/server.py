@@ -124,33 +124,52 @@ async def _receive(ws: WebSocket):
     return msg if isinstance(msg, dict) else None
 
 
-def create_app(core: StationCore, *, experimenter_token: str, participant_token: str | None = None) -> Starlette:
-    """The station's ASGI app (module docstring)."""
-    ids = itertools.count(1)
+def _participant_message(core: StationCore, msg: dict) -> None:
+    """What the steering participant page sent: input, finish, ready, or the questionnaire's answers."""
+    kind = msg.get("type")
+    if kind == "input":
+        core.inputs.update(msg.get("x", 0.0), msg.get("y", 0.0), str(msg.get("source", "")))
+    elif kind == "finish":
+        core.inputs.request_finish()
+    elif kind == "ready":
+        core.flow.participant_ready()
+    elif kind == "answers" and isinstance(msg.get("answers"), dict):
+        core.flow.submit_answers(msg["answers"])
 
-    def refuse_page() -> Response:
-        return PlainTextResponse(REFUSED, status_code=403, headers=_HEADERS)
 
-    async def index(request: Request) -> Response:
+@dataclass
+class _Handlers:
+    """The routes' handlers over one :class:`StationCore` and its tokens."""
+
+    core: StationCore
+    experimenter_token: str
+    participant_token: str | None
+    ids: itertools.count = field(default_factory=lambda: itertools.count(1))
+
+    def _allowed(self, request: Request | WebSocket, token: str | None) -> bool:
+        return token_ok(request.query_params.get("token"), token)
+
+    async def index(self, request: Request) -> Response:
         query = f"?{request.url.query}" if request.url.query else ""
         return RedirectResponse(f"/participant{query}", status_code=307)
 
-    async def participant_page(request: Request) -> Response:
-        if not token_ok(request.query_params.get("token"), participant_token):
-            return refuse_page()
+    async def participant_page(self, request: Request) -> Response:
+        if not self._allowed(request, self.participant_token):
+            return PlainTextResponse(REFUSED, status_code=403, headers=_HEADERS)
         return _page("participant.html")
 
-    async def experimenter_page(request: Request) -> Response:
-        if not token_ok(request.query_params.get("token"), experimenter_token):
-            return refuse_page()
+    async def experimenter_page(self, request: Request) -> Response:
+        if not self._allowed(request, self.experimenter_token):
+            return PlainTextResponse(REFUSED, status_code=403, headers=_HEADERS)
         return _page("experimenter.html")
 
-    async def participant_ws(ws: WebSocket) -> None:
-        if not (token_ok(ws.query_params.get("token"), participant_token) and _same_origin(ws)):
+    async def participant_ws(self, ws: WebSocket) -> None:
+        core = self.core
+        if not (self._allowed(ws, self.participant_token) and _same_origin(ws)):
             await ws.close(code=1008)
             return
         await ws.accept()
-        me = next(ids)
+        me = next(self.ids)
         core._active.append(me)
         core.flow.participant_connected(+1)
         sender = asyncio.create_task(_send_loop(ws, core, core.participant,
@@ -158,17 +177,8 @@ def create_app(core: StationCore, *, experimenter_token: str, participant_token:
         try:
             while True:
                 msg = await _receive(ws)
-                if msg is None or core._active[-1:] != [me]:
-                    continue
-                kind = msg.get("type")
-                if kind == "input":
-                    core.inputs.update(msg.get("x", 0.0), msg.get("y", 0.0), str(msg.get("source", "")))
-                elif kind == "finish":
-                    core.inputs.request_finish()
-                elif kind == "ready":
-                    core.flow.participant_ready()
-                elif kind == "answers" and isinstance(msg.get("answers"), dict):
-                    core.flow.submit_answers(msg["answers"])
+                if msg is not None and core._active[-1:] == [me]:  # only the newest page steers
+                    _participant_message(core, msg)
         except WebSocketDisconnect:
             pass
         finally:
@@ -178,8 +188,9 @@ def create_app(core: StationCore, *, experimenter_token: str, participant_token:
                 core.inputs.clear()
             core.flow.participant_connected(-1)
 
-    async def experimenter_ws(ws: WebSocket) -> None:
-        if not (token_ok(ws.query_params.get("token"), experimenter_token) and _same_origin(ws)):
+    async def experimenter_ws(self, ws: WebSocket) -> None:
+        core = self.core
+        if not (self._allowed(ws, self.experimenter_token) and _same_origin(ws)):
             await ws.close(code=1008)
             return
         await ws.accept()
@@ -197,12 +208,16 @@ def create_app(core: StationCore, *, experimenter_token: str, participant_token:
         finally:
             sender.cancel()
 
+
+def create_app(core: StationCore, *, experimenter_token: str, participant_token: str | None = None) -> Starlette:
+    """The station's ASGI app (module docstring)."""
+    h = _Handlers(core, experimenter_token, participant_token)
     routes = [
-        Route("/", index),
-        Route("/participant", participant_page),
-        Route("/experimenter", experimenter_page),
+        Route("/", h.index),
+        Route("/participant", h.participant_page),
+        Route("/experimenter", h.experimenter_page),
         Mount("/static", StaticFiles(packages=[("experiment.station", "static")]), name="static"),
-        WebSocketRoute("/ws/participant", participant_ws),
-        WebSocketRoute("/ws/experimenter", experimenter_ws),
+        WebSocketRoute("/ws/participant", h.participant_ws),
+        WebSocketRoute("/ws/experimenter", h.experimenter_ws),
     ]
     return Starlette(routes=routes)
