@@ -1,19 +1,26 @@
 """The pool of simulated participants for power analysis: each runs every trial of the study once.
 
-A pool participant is a simulated participant exactly as in ``navstudy demo``: pseudonym ``SIM0001``, …;
-the person's operator parameters drawn from :func:`experiment.app.demo.person_seed` (pool seed,
-pseudonym); each trial's seed :func:`participants.counterbalance.trial_seed` (pool seed, pseudonym,
-scenario, condition, attempt 1) and the device's seed derived from it as the demo does. Every trial is
-run **metrics only** (:func:`experiment.trial.run_trial` with ``out=None``: the outcome, no MCAP file —
-the same metrics the report recomputes from a file). After the trials each participant answers the
-post-session questionnaire as the demo's simulated participants do
-(:func:`participants.questionnaire.simulated_ratings` of their own results, seeded by pool seed and
-pseudonym).
+A pool participant is a simulated participant exactly as in ``navstudy demo`` and ``navstudy validate``:
+pseudonym ``SIM0001``, …; the person's operator parameters drawn from
+:func:`experiment.app.demo.person_seed` (pool seed, pseudonym); each trial's seed
+:func:`participants.counterbalance.trial_seed` (pool seed, pseudonym, scenario, condition, attempt 1) and
+the device's seed derived from it as the demo does. Every trial is run **metrics only**
+(:func:`experiment.trial.run_trial` with ``out=None``: the outcome, no MCAP file — the same metrics the
+report recomputes from a file) and keeps what the participant lived through
+(:meth:`experiment.devices.SimulatedDevice.experience`). After the trials each participant answers the
+post-session questionnaire as the demo's simulated participants do (:func:`session_ratings`:
+:func:`experiment.operators.ratings.rate_session` of their own experiences, their attitudes
+:func:`~experiment.operators.ratings.sample_rater_params` of
+:func:`~experiment.operators.ratings.rater_seed` of their person seed, the noise seeded by pool seed and
+pseudonym). The condition's name is never an input of a rating.
 
 Each trial is one engine task whose key hashes (:func:`trial_inputs`) the protocol text, the condition,
-the seeds, the operator's parameters and the build id. So the pool is cached by content: a second run
-with the same protocols, seed and build — more studies, other sizes, a larger pool — reads the trials it
-already has from the cache and runs only the new ones.
+the seeds, the operator's parameters and the build id, under the kind :data:`EXPERIENCED_KIND` (a result
+is the outcome *and* the experience). So the pool is cached by content: a second run with the same
+protocols, seed and build — more studies, other sizes, a larger pool — reads the trials it already has
+from the cache and runs only the new ones; ``navstudy validate`` with the same seed shares them. The
+pool's own key (:attr:`PoolSpec.key`, which names the cached study batches) also holds the rating model
+(:data:`RATING_MODEL`), so a pool rated by an older model is never reused.
 
 The simulated operator has no learning or fatigue: the order in which a participant does the trials does
 not change them, so the pool is run once and studies reorder its trials by their own plan.
@@ -21,7 +28,8 @@ not change them, so the pool is run once and studies reorder its trials by their
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
 from functools import lru_cache
 from typing import Any
 
@@ -32,12 +40,17 @@ from experiment import build_id
 from experiment.app.demo import person_seed
 from experiment.app.engine import Engine, Job, content_key
 from experiment.devices import SimulatedDevice
+from experiment.operators.experience import Experience
 from experiment.operators.model import OperatorParams
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import Protocol, parse_protocol
 from participants.counterbalance import derive_seed, trial_seed
 
 TRIAL_KIND = "trial"
+EXPERIENCED_KIND = "experienced-trial"
+#: The questionnaire model of the pool (part of :attr:`PoolSpec.key`): each condition rated from the
+#: participant's experience of its trial (:mod:`experiment.operators.ratings`).
+RATING_MODEL = "rate_session(experience)"
 SUBJECT, WITHIN = "participant", "condition"
 
 
@@ -54,6 +67,10 @@ class TrialTask:
 
     def key(self) -> str:
         return content_key(TRIAL_KIND, trial_inputs(self))
+
+    def experienced(self) -> ExperiencedTrial:
+        """The same trial, whose result also holds the participant's experience."""
+        return ExperiencedTrial(*(getattr(self, f.name) for f in fields(TrialTask)))
 
 
 def trial_inputs(task: TrialTask) -> dict[str, Any]:
@@ -73,35 +90,31 @@ def _protocol(text: str) -> Protocol:
     return parse_protocol(text, "<pool protocol>")
 
 
-def metrics_trial(task: TrialTask) -> dict[str, Any]:
-    """Run one trial without a file and return its outcome (the ``/trial/outcome`` payload)."""
-    from experiment.trial import run_trial
-
-    protocol = _protocol(task.protocol_text)
-    kind = protocol.kind.kind
-    device = SimulatedDevice(task.operator, kind, task.operator_seed, label="simulated")
-    return run_trial(protocol, task.condition, task.seed, device, out=None).outcome
-
-
-VALIDATION_KIND = "validation-trial"
-
-
-@dataclass(frozen=True)
-class ValidationTrial(TrialTask):
-    """A power pool's metrics-only trial whose result also holds what the simulated participant lived
-    through (so it is cached under a kind of its own)."""
-
-    def key(self) -> str:
-        return content_key(VALIDATION_KIND, trial_inputs(self))
-
-
-def validation_trial(task: ValidationTrial) -> dict:
-    """Run one trial without a file: ``{"outcome": the /trial/outcome payload, "experience": …}``."""
+def _run(task: TrialTask) -> tuple[dict[str, Any], SimulatedDevice]:
     from experiment.trial import run_trial
 
     protocol = _protocol(task.protocol_text)
     device = SimulatedDevice(task.operator, protocol.kind.kind, task.operator_seed, label="simulated")
-    outcome = run_trial(protocol, task.condition, task.seed, device, out=None).outcome
+    return run_trial(protocol, task.condition, task.seed, device, out=None).outcome, device
+
+
+def metrics_trial(task: TrialTask) -> dict[str, Any]:
+    """Run one trial without a file and return its outcome (the ``/trial/outcome`` payload)."""
+    return _run(task)[0]
+
+
+@dataclass(frozen=True)
+class ExperiencedTrial(TrialTask):
+    """A metrics-only trial whose result also holds what the simulated participant lived through (so it is
+    cached under a kind of its own): the power pool's and ``navstudy validate``'s trials."""
+
+    def key(self) -> str:
+        return content_key(EXPERIENCED_KIND, trial_inputs(self))
+
+
+def experienced_trial(task: TrialTask) -> dict:
+    """Run one trial without a file: ``{"outcome": the /trial/outcome payload, "experience": …}``."""
+    outcome, device = _run(task)
     return {"outcome": outcome, "experience": device.experience().to_dict()}
 
 
@@ -124,7 +137,7 @@ class PoolSpec:
         return content_key("pool", {
             "scenarios": [list(s) for s in self.scenarios], "conditions": list(self.conditions),
             "seed": int(self.seed), "operator_overrides": [list(o) for o in self.operator_overrides],
-            "rating_scale": list(self.rating_scale), "build": self.build,
+            "rating_scale": list(self.rating_scale), "ratings": RATING_MODEL, "build": self.build,
         })
 
     @property
@@ -153,14 +166,19 @@ def pool_tasks(spec: PoolSpec) -> list[tuple[str, str, str, TrialTask]]:
     return out
 
 
+Lived = dict[str, dict[str, dict[str, Experience]]]  # participant → scenario → condition → experience
+
+
 @dataclass
 class Pool:
-    """The pool's ``trials`` (participant, scenario, condition, the outcome's metrics) and ``ratings``
-    (participant, scenario, condition, rating) — the two tables a study of the report is made of."""
+    """The pool's ``trials`` (participant, scenario, condition, the outcome's metrics), what each participant
+    lived through (``experiences[participant][scenario][condition]``) and their ``ratings`` (participant,
+    scenario, condition, rating, preferred) — the trials and ratings are the tables a study is made of."""
 
     spec: PoolSpec
     trials: pd.DataFrame
     ratings: pd.DataFrame
+    experiences: Lived = field(default_factory=dict)
     computed: int = 0
     cached: int = 0
 
@@ -168,33 +186,37 @@ class Pool:
 def build_pool(engine: Engine, spec: PoolSpec) -> Pool:
     """Run (or read from the cache) every trial of the pool, then the simulated questionnaires."""
     tasks = pool_tasks(spec)
-    jobs = [Job(t.key(), metrics_trial, (t,), f"{who} {scen} {cond}") for who, scen, cond, t in tasks]
-    before = (engine.stats.cached.get(TRIAL_KIND, 0), engine.stats.computed.get(TRIAL_KIND, 0))
-    outcomes = engine.run(TRIAL_KIND, jobs, desc=f"pool of {spec.size}: trials")
-    rows = [{**out, SUBJECT: who, "scenario": scen, WITHIN: cond, "simulated": True}  # the study's names
-            for (who, scen, cond, _), out in zip(tasks, outcomes, strict=True)]
-    trials = pd.DataFrame(rows)
-    return Pool(spec, trials, pool_ratings(spec, trials),
-                computed=engine.stats.computed.get(TRIAL_KIND, 0) - before[1],
-                cached=engine.stats.cached.get(TRIAL_KIND, 0) - before[0])
+    jobs = [Job(t.experienced().key(), experienced_trial, (t,), f"{who} {scen} {cond}")
+            for who, scen, cond, t in tasks]
+    before = (engine.stats.cached.get(EXPERIENCED_KIND, 0), engine.stats.computed.get(EXPERIENCED_KIND, 0))
+    results = engine.run(EXPERIENCED_KIND, jobs, desc=f"pool of {spec.size}: trials")
+    rows, lived = [], {}
+    for (who, scen, cond, _), res in zip(tasks, results, strict=True):
+        rows.append({**res["outcome"], SUBJECT: who, "scenario": scen, WITHIN: cond, "simulated": True})
+        lived.setdefault(who, {}).setdefault(scen, {})[cond] = Experience.from_dict(res["experience"])
+    return Pool(spec, pd.DataFrame(rows), pool_ratings(spec, lived), lived,
+                computed=engine.stats.computed.get(EXPERIENCED_KIND, 0) - before[1],
+                cached=engine.stats.cached.get(EXPERIENCED_KIND, 0) - before[0])
 
 
-def pool_ratings(spec: PoolSpec, trials: pd.DataFrame) -> pd.DataFrame:
-    """Each pool participant's simulated 0–10 ratings of every condition, from their own trials."""
-    from participants.questionnaire import simulated_ratings
+def session_ratings(seed: int, pseudonym: str, lived: Mapping[str, Mapping[str, Experience]],
+                    scale: tuple[int, int] = (0, 10)) -> tuple[dict[str, dict[str, int]], dict[str, str]]:
+    """One simulated participant's questionnaire, as ``navstudy demo`` answers it
+    (:func:`experiment.app.demo.answer_from_experience`): ``(ratings[scenario][condition],
+    preferred[scenario])`` from ``lived[scenario][condition]``."""
+    from experiment.operators.ratings import rate_session, rater_seed, sample_rater_params
 
+    rater = sample_rater_params(rater_seed(person_seed(seed, pseudonym)))
+    rng = np.random.default_rng(derive_seed("ratings", seed, pseudonym))
+    return rate_session(lived, rater, rng, scale)
+
+
+def pool_ratings(spec: PoolSpec, lived: Lived) -> pd.DataFrame:
+    """Each pool participant's simulated ratings of every condition (:func:`session_ratings`)."""
     rows = []
-    metrics = [c for c in trials.columns if c not in (SUBJECT, "scenario", WITHIN, "simulated")]
-    for who, mine in trials.groupby(SUBJECT, sort=False):
-        perf = {s: {r[WITHIN]: _clean({m: r[m] for m in metrics}) for _, r in part.iterrows()}
-                for s, part in mine.groupby("scenario", sort=False)}
-        rng = np.random.default_rng(derive_seed("ratings", spec.seed, who))
-        answers = simulated_ratings(perf, rng, scale=spec.rating_scale)
-        for scenario, per in answers.ratings.items():
-            rows += [{SUBJECT: who, "scenario": scenario, WITHIN: c, "rating": int(v)} for c, v in per.items()]
-    return pd.DataFrame(rows, columns=[SUBJECT, "scenario", WITHIN, "rating"])
-
-
-def _clean(metrics: dict[str, Any]) -> dict[str, Any]:
-    """A trial's metrics with NaN (a metric the scenario has not) as None."""
-    return {k: (None if isinstance(v, float) and v != v else v) for k, v in metrics.items()}
+    for who, per in lived.items():
+        ratings, preferred = session_ratings(spec.seed, who, per, spec.rating_scale)
+        for scenario, by_condition in ratings.items():
+            rows += [{SUBJECT: who, "scenario": scenario, WITHIN: c, "rating": int(v),
+                      "preferred": int(preferred[scenario] == c)} for c, v in by_condition.items()]
+    return pd.DataFrame(rows, columns=[SUBJECT, "scenario", WITHIN, "rating", "preferred"])

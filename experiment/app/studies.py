@@ -110,10 +110,13 @@ def study_tests(trials: pd.DataFrame, ratings: pd.DataFrame, scenarios: Sequence
 
 
 def questionnaires_of(ratings: pd.DataFrame):
-    """The ratings table as the report's :class:`analysis.report.questionnaires.Questionnaires`."""
+    """The ratings table (participant, scenario, condition, rating[, preferred: 1 for the preferred condition])
+    as the report's :class:`analysis.report.questionnaires.Questionnaires`."""
     from analysis.report.questionnaires import Questionnaires
 
-    return Questionnaires(ratings.assign(simulated=True), pd.DataFrame(columns=[SUBJECT, "scenario", WITHIN]))
+    keys = [SUBJECT, "scenario", WITHIN]
+    chosen = ratings[ratings["preferred"] == 1] if "preferred" in ratings else ratings.iloc[:0]
+    return Questionnaires(ratings[[*keys, "rating"]].assign(simulated=True), chosen[keys].assign(simulated=True))
 
 
 def _undefined(levels: Sequence[str], wilcoxon: bool) -> list[list]:

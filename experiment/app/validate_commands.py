@@ -67,7 +67,7 @@ def population_tasks(seed: int, n: int, protocols: dict[str, str], build: str,
     """``(pseudonym, scenario, condition, task)`` for every trial of one population (``overrides`` fix operator
     parameters for everyone, e.g. for a sensitivity run; the other draws do not change)."""
     from experiment.app.demo import person_seed
-    from experiment.app.pool import ValidationTrial
+    from experiment.app.pool import ExperiencedTrial
     from experiment.operators.population import sample_operator_params
     from participants.counterbalance import trial_seed
 
@@ -78,7 +78,7 @@ def population_tasks(seed: int, n: int, protocols: dict[str, str], build: str,
         for scenario, text in protocols.items():
             for condition in CONDITIONS:
                 s = trial_seed(seed, who, scenario, condition, 1)
-                out.append((who, scenario, condition, ValidationTrial(text, condition, s, params, s ^ 0x5EED, build)))
+                out.append((who, scenario, condition, ExperiencedTrial(text, condition, s, params, s ^ 0x5EED, build)))
     return out
 
 
@@ -129,7 +129,7 @@ def run_validation(engine: Any, seeds: list[int], n: int, log=print, *, operator
     from analysis.report.paper import compare
     from experiment import build_id
     from experiment.app.engine import Job
-    from experiment.app.pool import VALIDATION_KIND, validation_trial
+    from experiment.app.pool import EXPERIENCED_KIND, experienced_trial
     from experiment.protocol import load_protocol
 
     protocols = {name: load_protocol(name).text for name in SCENARIOS}
@@ -138,8 +138,8 @@ def run_validation(engine: Any, seeds: list[int], n: int, log=print, *, operator
     for seed in seeds:
         t0 = time.perf_counter()
         tasks = population_tasks(seed, n, protocols, build, operator)
-        jobs = [Job(t.key(), validation_trial, (t,), f"seed {seed}: {w} {s} {c}") for w, s, c, t in tasks]
-        results = engine.run(VALIDATION_KIND, jobs, desc=f"seed {seed}: trials")
+        jobs = [Job(t.key(), experienced_trial, (t,), f"seed {seed}: {w} {s} {c}") for w, s, c, t in tasks]
+        results = engine.run(EXPERIENCED_KIND, jobs, desc=f"seed {seed}: trials")
         trials, ratings = population_tables(seed, tasks, results, rater)
         reports = population_results(trials, ratings)
         comparisons = compare(reports)

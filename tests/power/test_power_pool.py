@@ -5,20 +5,25 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from powerkit import short_study, thread_engine
 
 from analysis.report.measures import metric_specs
 from analysis.report.results import analyse_metric, metric_data
-from experiment.app.pool import PoolSpec, build_pool, metrics_trial, pool_tasks
+from experiment.app.demo import person_seed
+from experiment.app.engine import Job, content_key
+from experiment.app.pool import PoolSpec, build_pool, metrics_trial, pool_ratings, pool_tasks
 from experiment.app.studies import draw_study, form_study, questionnaires_of, simulate_studies, study_tests
 from experiment.devices import SimulatedDevice
 from experiment.log.metrics import compute_metrics
 from experiment.log.reader import read_log
+from experiment.operators.experience import Experience
+from experiment.operators.ratings import rate_session, rater_seed, sample_rater_params
 from experiment.protocol import parse_protocol
 from experiment.trial import run_trial
-from participants.counterbalance import make_plans
+from participants.counterbalance import derive_seed, make_plans
 from participants.study import load_study
 
 
@@ -114,3 +119,65 @@ def test_simulated_studies_are_cached_in_batches(pool):
     assert kept.equals(table.reset_index(drop=True))
     bigger = replace(p.spec, size=6)
     assert bigger.key == p.spec.key  # the population, not its size, names the pool
+
+
+def _table(ratings: pd.DataFrame, who: str, column: str = "rating") -> dict:
+    mine = ratings[ratings["participant"] == who]
+    return {s: dict(zip(part["condition"], part[column].astype(int), strict=True))
+            for s, part in mine.groupby("scenario")}
+
+
+def test_the_pools_experiences_are_what_the_simulated_device_lived_through(pool):
+    p = pool[0]
+    who, scenario, condition, task = pool_tasks(p.spec)[13]
+    protocol = parse_protocol(task.protocol_text)
+    device = SimulatedDevice(task.operator, protocol.kind.kind, task.operator_seed)
+    run_trial(protocol, condition, task.seed, device, out=None)
+    assert p.experiences[who][scenario][condition] == device.experience()
+    assert {len(per) for s in p.experiences.values() for per in s.values()} == {4}
+
+
+def test_the_pools_ratings_are_rate_session_of_each_participants_experiences(pool):
+    """As navstudy demo's answer_from_experience: attitudes from rater_seed(person_seed), the noise seeded by
+    derive_seed("ratings", seed, pseudonym), the questionnaire's scale."""
+    p = pool[0]
+    assert list(p.experiences) == [f"SIM{i:04d}" for i in range(1, 6)]
+    for who, lived in p.experiences.items():
+        rater = sample_rater_params(rater_seed(person_seed(p.spec.seed, who)))
+        rng = np.random.default_rng(derive_seed("ratings", p.spec.seed, who))
+        ratings, preferred = rate_session(lived, rater, rng, p.spec.rating_scale)
+        assert _table(p.ratings, who) == ratings
+        assert {s: [c for c, v in per.items() if v] for s, per in _table(p.ratings, who, "preferred").items()} == {
+            s: [c] for s, c in preferred.items()}
+    assert p.ratings["rating"].nunique() > 2  # not a constant
+
+
+def test_a_conditions_label_alone_cannot_move_the_ratings(pool):
+    p = pool[0]
+    # new names in the same sorted order (the noise is drawn in that order): the same ratings
+    rename = dict(zip(sorted(p.spec.conditions), ("c1", "c2", "c3", "c4"), strict=True))
+    relabelled = {who: {s: {rename[c]: e for c, e in per.items()} for s, per in lived.items()}
+                  for who, lived in p.experiences.items()}
+    again = pool_ratings(p.spec, relabelled)
+    assert again["rating"].tolist() == p.ratings["rating"].tolist()
+    assert set(again["condition"]) == {"c1", "c2", "c3", "c4"}
+    # what was lived moves them: every condition lived as N was, then the same with the task done quickly
+    flat = {who: {s: {c: per["N"] for c in per} for s, per in lived.items()} for who, lived in p.experiences.items()}
+    same = pool_ratings(p.spec, flat)
+    best = {who: {s: {c: replace(e, shown_done=e.shown_total, finished=True, duration_s=0.1 * e.time_limit_s)
+                      for c, e in per.items()} for s, per in lived.items()} for who, lived in flat.items()}
+    assert pool_ratings(p.spec, best)["rating"].mean() > same["rating"].mean()
+
+
+def test_an_old_pool_is_not_reused_with_the_experience_model(pool, tmp_path: Path):
+    p = pool[0]
+    spec = replace(p.spec, size=1)
+    old_key = content_key("pool", {  # the key of the pool rated by the old, performance-based model
+        "scenarios": [list(s) for s in spec.scenarios], "conditions": list(spec.conditions), "seed": int(spec.seed),
+        "operator_overrides": [], "rating_scale": list(spec.rating_scale), "build": spec.build})
+    assert spec.key != old_key
+    with thread_engine(tmp_path / "cache") as engine:  # a cache holding the metrics-only trials only
+        engine.run("trial", [Job(t.key(), metrics_trial, (t,)) for *_, t in pool_tasks(spec)])
+        fresh = build_pool(engine, spec)
+    assert (fresh.computed, fresh.cached) == (8, 0)  # their results lack the experience: run again
+    assert isinstance(fresh.experiences["SIM0001"]["power_grid"]["N"], Experience)
