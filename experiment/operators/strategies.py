@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 __all__ = ["ahead_fraction", "best_shift", "nearest_drag", "robot_on_path", "shift_grid"]
 
@@ -60,28 +61,68 @@ def ahead_fraction(path: np.ndarray, est: np.ndarray) -> np.ndarray:
     return ((k - i_r) % m if forward else (i_r - k) % m) / m
 
 
+@njit(cache=True)
+def _offsets_in_reach(stretch: np.ndarray, tiles: np.ndarray, reach2: float, margin: float):
+    """tile − stretch sample (Kn, W) in x and y for the tiles within reach (some sample's squared distance
+    ≤ ``reach2``), and each such tile's bounding box of those offsets widened by ``margin`` (Kn, 4)."""
+    n_k, n_w = tiles.shape[0], stretch.shape[0]
+    rx, ry, box = np.empty((n_k, n_w)), np.empty((n_k, n_w)), np.empty((n_k, 4))
+    n = 0
+    for k in range(n_k):
+        near = False
+        for w in range(n_w):
+            x, y = tiles[k, 0] - stretch[w, 0], tiles[k, 1] - stretch[w, 1]
+            rx[n, w], ry[n, w] = x, y
+            near = near or x * x + y * y <= reach2
+        if near:
+            lo_x, hi_x, lo_y, hi_y = rx[n, 0], rx[n, 0], ry[n, 0], ry[n, 0]
+            for w in range(1, n_w):
+                lo_x, hi_x = min(lo_x, rx[n, w]), max(hi_x, rx[n, w])
+                lo_y, hi_y = min(lo_y, ry[n, w]), max(hi_y, ry[n, w])
+            box[n, 0], box[n, 1], box[n, 2], box[n, 3] = lo_x - margin, hi_x + margin, lo_y - margin, hi_y + margin
+            n += 1
+    return rx[:n], ry[:n], box[:n]
+
+
+@njit(cache=True)
+def _cover_counts(stretch: np.ndarray, tiles: np.ndarray, shifts: np.ndarray, reach2: float, hit_radius: float):
+    """For each shift, the tiles in reach with some shifted stretch sample within ``hit_radius``: the squared
+    gap (tile − sample) − shift, as :func:`best_shift` defines it, against hit_radius², skipping only the
+    (shift, tile) pairs whose offsets' bounding box is farther than hit_radius (+ 1e-9 m) from the shift."""
+    rx, ry, box = _offsets_in_reach(stretch, tiles, reach2, hit_radius + 1e-9)
+    h2 = hit_radius * hit_radius
+    count = np.zeros(shifts.shape[0], np.int64)
+    for s in range(shifts.shape[0]):
+        px, py = shifts[s, 0], shifts[s, 1]
+        for k in range(rx.shape[0]):
+            if px < box[k, 0] or px > box[k, 1] or py < box[k, 2] or py > box[k, 3]:
+                continue
+            for w in range(rx.shape[1]):
+                gx, gy = rx[k, w] - px, ry[k, w] - py
+                if gx * gx + gy * gy <= h2:
+                    count[s] += 1
+                    break
+    return count
+
+
 def best_shift(stretch: np.ndarray, tiles: np.ndarray, shifts: np.ndarray, hit_radius: float,
                shift_cost: float) -> tuple[np.ndarray, int]:
     """The shift (2,) of ``shifts`` that puts the most of ``tiles`` (K, 2) within ``hit_radius`` of the
     rigidly shifted ``stretch`` (W, 2), less ``shift_cost`` per metre of shift, and how many tiles it
-    covers (0: none is in reach; the zero shift is returned).
+    covers (0: none is in reach; the zero shift is returned). The first of equal scores wins.
 
-    Only the tiles within reach (max shift + hit radius of the stretch) are scored, so the cost is
-    S × (tiles in reach) × W distances.
+    A tile is covered by shift s when some sample's gap, (tile − sample) − s, has gx² + gy² ≤ hit_radius².
+    Only the tiles within reach (max shift + hit radius of the stretch) are scored, and only the (shift,
+    tile) pairs that can be within hit_radius are measured (compiled with numba: it runs at every look).
     """
     if stretch.shape[0] == 0 or tiles.shape[0] == 0:
         return np.zeros(2), 0
-    reach = float(np.hypot(shifts[:, 0], shifts[:, 1]).max()) + hit_radius
-    d0 = tiles[:, None, :] - stretch[None, :, :]
-    near = (d0[..., 0] ** 2 + d0[..., 1] ** 2).min(axis=1) <= reach * reach
-    if not near.any():
-        return np.zeros(2), 0
-    rel = d0[near]  # (Kn, W, 2): tile − stretch sample; shifted by s the gap is rel − s
-    gx = rel[None, :, :, 0] - shifts[:, None, None, 0]
-    gy = rel[None, :, :, 1] - shifts[:, None, None, 1]
-    covered = (gx * gx + gy * gy).min(axis=2) <= hit_radius * hit_radius  # (S, Kn)
-    count = covered.sum(axis=1)
-    score = count - shift_cost * np.hypot(shifts[:, 0], shifts[:, 1])
+    norms = np.hypot(shifts[:, 0], shifts[:, 1])
+    reach = float(norms.max()) + hit_radius
+    count = _cover_counts(np.ascontiguousarray(stretch, dtype=np.float64),
+                          np.ascontiguousarray(tiles, dtype=np.float64),
+                          np.ascontiguousarray(shifts, dtype=np.float64), reach * reach, float(hit_radius))
+    score = count - shift_cost * norms
     k = int(np.argmax(score))
     if count[k] == 0:
         return np.zeros(2), 0

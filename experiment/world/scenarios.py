@@ -87,6 +87,17 @@ Actor = Literal["real", "estimated"]
 
 
 @njit(cache=True)
+def _closest(x0: float, y0: float, dx: float, dy: float, l2: float, px: float, py: float) -> tuple[float, float]:
+    """Distance from (px, py) to the segment (x0, y0) + tau·(dx, dy), l2 = dx² + dy², and that tau."""
+    rx, ry = px - x0, py - y0
+    t = 0.0
+    if l2 > 0.0:
+        t = min(max((rx * dx + ry * dy) / l2, 0.0), 1.0)
+    ex, ey = rx - t * dx, ry - t * dy
+    return np.sqrt(ex * ex + ey * ey), t
+
+
+@njit(cache=True)
 def _segment_point_distance(p0: np.ndarray, p1: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dx, dy = p1[0] - p0[0], p1[1] - p0[1]
     l2 = dx * dx + dy * dy
@@ -94,22 +105,42 @@ def _segment_point_distance(p0: np.ndarray, p1: np.ndarray, pts: np.ndarray) -> 
     dist = np.empty(n)
     tau = np.zeros(n)
     for k in range(n):
-        rx, ry = pts[k, 0] - p0[0], pts[k, 1] - p0[1]
-        t = 0.0
-        if l2 > 0.0:
-            t = min(max((rx * dx + ry * dy) / l2, 0.0), 1.0)
-        tau[k] = t
-        ex, ey = rx - t * dx, ry - t * dy
-        dist[k] = np.sqrt(ex * ex + ey * ey)
+        dist[k], tau[k] = _closest(p0[0], p0[1], dx, dy, l2, pts[k, 0], pts[k, 1])
     return dist, tau
+
+
+@njit(cache=True)
+def _point_segment(x0: float, y0: float, x1: float, y1: float, px: float, py: float) -> tuple[float, float]:
+    """:func:`segment_point_distance` for one point, from plain numbers (the same arithmetic)."""
+    dx, dy = x1 - x0, y1 - y0
+    return _closest(x0, y0, dx, dy, dx * dx + dy * dy, px, py)
+
+
+@njit(cache=True)
+def _new_visits(x0: float, y0: float, x1: float, y1: float, pts: np.ndarray, radius: float,
+                visited: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The indices (ascending) of the points not yet ``visited`` within ``radius`` of the segment, and their
+    segment parameters (:func:`segment_point_distance`'s, for those points only)."""
+    dx, dy = x1 - x0, y1 - y0
+    l2 = dx * dx + dy * dy
+    idx = np.empty(pts.shape[0], np.int64)
+    tau = np.empty(pts.shape[0])
+    n = 0
+    for k in range(pts.shape[0]):
+        if not visited[k]:
+            d, t = _closest(x0, y0, dx, dy, l2, pts[k, 0], pts[k, 1])
+            if d <= radius:
+                idx[n], tau[n] = k, t
+                n += 1
+    return idx[:n], tau[:n]
 
 
 def segment_point_distance(p0: np.ndarray, p1: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance from each of ``points`` (K, 2) to the segment p0→p1, and the segment parameter.
 
     Returns ``(dist, tau)``, both shape (K,): ``tau`` ∈ [0, 1] locates the closest point
-    ``p0 + tau·(p1 − p0)``. A zero-length segment is a point (``tau = 0``). Compiled with numba (it runs
-    twice per control step over all tiles).
+    ``p0 + tau·(p1 − p0)``. A zero-length segment is a point (``tau = 0``). Compiled with numba; the
+    scenarios' steps use the same arithmetic on plain numbers and on the tiles not yet visited only.
     """
     p0 = np.ascontiguousarray(np.asarray(p0, dtype=float)[:2])
     p1 = np.ascontiguousarray(np.asarray(p1, dtype=float)[:2])
@@ -133,11 +164,14 @@ def tile_grid(
     return MonitoringConfig(**{k: v for k, v in given.items() if v is not None}).centres()
 
 
-def _xy(p: Sequence[float] | np.ndarray) -> np.ndarray:
+def _xy(p: Sequence[float] | np.ndarray) -> tuple[float, float]:
+    """(x, y) of a position given as (x, y, ...) — an array (the loop's poses) or any sequence."""
+    if type(p) is np.ndarray and p.ndim == 1 and p.shape[0] >= 2 and p.dtype == np.float64:
+        return float(p[0]), float(p[1])
     a = np.asarray(p, dtype=float).ravel()
     if a.size < 2:
         raise ValueError(f"a position needs at least (x, y), got {p!r}")
-    return a[:2]
+    return float(a[0]), float(a[1])
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -195,6 +229,7 @@ class PowerGridState:
         self.config = config or PowerGridConfig()
         self.time_limit = _time_limit(time_limit)
         self.positions = self.config.switch_positions
+        self._centres = [(float(x), float(y)) for x, y in self.positions]
         self.order = self.config.activation_order
         self.radius = float(self.config.activation_radius)
         self.reset()
@@ -211,6 +246,7 @@ class PowerGridState:
         self._pass_switch: int | None = None
         self._t_prev: float | None = None
         self._t_last: float | None = None
+        self._display: PowerGridDisplay | None = None  # the last display, until a switch comes on
 
     # -- queries
     @property
@@ -236,13 +272,16 @@ class PowerGridState:
         return self.activation_times[-1] if self.completed else None
 
     def display(self) -> PowerGridDisplay:
-        nxt = self.next_index
-        return PowerGridDisplay(
-            positions=self.positions,
-            activated=_readonly(self.activated),
-            next_index=nxt,
-            next_position=None if nxt is None else _readonly(self.positions[nxt]),
-        )
+        """What the participant sees now (read-only copies; the same object until a switch comes on)."""
+        if self._display is None:
+            nxt = self.next_index
+            self._display = PowerGridDisplay(
+                positions=self.positions,
+                activated=_readonly(self.activated),
+                next_index=nxt,
+                next_position=None if nxt is None else _readonly(self.positions[nxt]),
+            )
+        return self._display
 
     # -- the rule
     def step(
@@ -258,24 +297,24 @@ class PowerGridState:
         t0 = t if self._t_last is None else self._t_last
         self._t_last = t
         events: list[TaskEvent] = []
-        a, b = _xy(true_prev), _xy(true_now)
+        (ax, ay), (bx, by) = _xy(true_prev), _xy(true_now)
         # The real robot: activate the next switch; the rest of the segment may then reach the following
         # one (only with very long steps), so keep testing from the activation point on.
         start = 0.0
         while not self.completed:
             idx = self.order[self._k]
-            seg_a = a + start * (b - a)
-            dist, tau = segment_point_distance(seg_a, b, self.positions[idx : idx + 1])
-            if dist[0] > self.radius:
+            sx, sy = self._centres[idx]
+            dist, tau = _point_segment(ax + start * (bx - ax), ay + start * (by - ay), bx, by, sx, sy)
+            if dist > self.radius:
                 break
-            frac = start + float(tau[0]) * (1.0 - start)
-            p = a + frac * (b - a)
+            frac = start + tau * (1.0 - start)
             te = t0 + frac * (t - t0)
-            ev = TaskEvent("switch_activated", int(idx), "real", te, float(p[0]), float(p[1]))
+            ev = TaskEvent("switch_activated", int(idx), "real", te, ax + frac * (bx - ax), ay + frac * (by - ay))
             events.append(ev)
             self.activation_events.append(ev)
             self.activation_times.append(te)
             self.activated[idx] = True
+            self._display = None
             self._k += 1
             start = frac
             if start >= 1.0:
@@ -286,8 +325,8 @@ class PowerGridState:
         nxt = self.next_index
         inside = False
         if nxt is not None:
-            dist, _ = segment_point_distance(_xy(est_prev), _xy(est_now), self.positions[nxt : nxt + 1])
-            inside = bool(dist[0] <= self.radius)
+            dist, _ = _point_segment(*_xy(est_prev), *_xy(est_now), *self._centres[nxt])
+            inside = bool(dist <= self.radius)
         if self._est_inside is not None and (not inside or self._est_inside != nxt):
             self._close_pass(t)  # left the disc (or the next switch changed under it)
             self._est_inside = None
@@ -365,6 +404,7 @@ class MonitoringState:
         self.config = config or MonitoringConfig()
         self.time_limit = _time_limit(time_limit)
         self.tile_centres = self.config.centres()
+        self._centres = np.ascontiguousarray(self.tile_centres, dtype=np.float64)
         self.radius = float(self.config.visit_radius)
         self.reset()
 
@@ -377,6 +417,7 @@ class MonitoringState:
         self.ended_by: str | None = None
         self.end_time: float | None = None
         self._t_last: float | None = None
+        self._display: MonitoringDisplay | None = None  # the last display, until a tile turns visited
 
     @property
     def n_tiles(self) -> int:
@@ -398,37 +439,24 @@ class MonitoringState:
             self.end_time = float(t)
 
     def display(self) -> MonitoringDisplay:
-        return MonitoringDisplay(tile_centres=self.tile_centres, visited=_readonly(self.visited_estimated))
+        """What the participant sees now (a read-only copy; the same object until a tile turns visited)."""
+        if self._display is None:
+            self._display = MonitoringDisplay(tile_centres=self.tile_centres,
+                                              visited=_readonly(self.visited_estimated))
+        return self._display
 
-    def _visit(
-        self,
-        by: Actor,
-        p0: np.ndarray,
-        p1: np.ndarray,
-        visited: np.ndarray,
-        times: np.ndarray,
-        t0: float,
-        t: float,
-    ) -> list[TaskEvent]:
-        dist, tau = segment_point_distance(p0, p1, self.tile_centres)
-        new = np.flatnonzero((dist <= self.radius) & ~visited)
+    def _visit(self, by: Actor, p0: tuple[float, float], p1: tuple[float, float], visited: np.ndarray,
+               times: np.ndarray, t0: float, t: float) -> list[TaskEvent]:
+        new, tau = _new_visits(p0[0], p0[1], p1[0], p1[1], self._centres, self.radius, visited)
         if new.size == 0:
             return []
-        new = new[np.argsort(tau[new], kind="stable")]  # in the order they were passed
+        order = np.argsort(tau, kind="stable")  # in the order they were passed
+        new, tau = new[order], tau[order]
         visited[new] = True
-        times[new] = t0 + tau[new] * (t - t0)
-        d = p1 - p0
-        return [
-            TaskEvent(
-                "tile_visited",
-                int(j),
-                by,
-                float(times[j]),
-                float(p0[0] + tau[j] * d[0]),
-                float(p0[1] + tau[j] * d[1]),
-            )
-            for j in new
-        ]
+        times[new] = t0 + tau * (t - t0)
+        dx, dy = p1[0] - p0[0], p1[1] - p0[1]
+        return [TaskEvent("tile_visited", int(j), by, float(times[j]), p0[0] + float(tj) * dx, p0[1] + float(tj) * dy)
+                for j, tj in zip(new, tau, strict=True)]
 
     def step(
         self,
@@ -445,9 +473,11 @@ class MonitoringState:
         t0 = t if self._t_last is None else self._t_last
         self._t_last = t
         events = self._visit("real", _xy(true_prev), _xy(true_now), self.visited_real, self.visit_time_real, t0, t)
-        events += self._visit(
-            "estimated", _xy(est_prev), _xy(est_now), self.visited_estimated, self.visit_time_estimated, t0, t
-        )
+        seen = self._visit("estimated", _xy(est_prev), _xy(est_now), self.visited_estimated,
+                           self.visit_time_estimated, t0, t)
+        if seen:
+            self._display = None
+            events += seen
         lim = self.time_limit
         if lim is not None and t >= lim and self.ended_by is None:
             self.ended_by = "time_limit"
