@@ -24,6 +24,10 @@ COMMAND_MODULES = (
 )
 """Each module has ``register(sub)``; it is imported only here, so the packages stay independent."""
 
+COMPILING_COMMANDS = frozenset({"demo", "trial", "session", "bench", "power", "sweep", "station", "validate"})
+"""Commands that run the controller in this process: the first run after an editable install (or on another
+CPU than the wheel's) compiles its numba kernels, which is announced once on stderr."""
+
 PERSON_ERRORS = (UserError, ParticipantsError, AnalysisError)
 """What a person can act on: printed as one line, exit status 2, never a traceback."""
 
@@ -44,6 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command in COMPILING_COMMANDS:
+        from experiment.app.precompile import announce_compilation
+
+        announce_compilation()
     try:
         code = args.func(args)
     except PERSON_ERRORS as exc:
