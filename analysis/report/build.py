@@ -33,6 +33,12 @@ refused unless ``replace`` (``navstudy report --force``): nothing is overwritten
 ``problems.csv``      the files not analysed (or analysed with a caveat) and why
 ``results.tex``       every test as LaTeX/APA text (``templates/results.tex.j2``, :mod:`analysis.report.latex`)
 ``fig_*.png|svg``     every figure
+
+When the data folder has power results — ``DATA/power/power.json``, where ``navstudy power DATA`` (or
+``navstudy power --simulate --out DATA/power``) writes them — the page and results.tex get a power section
+(:func:`analysis.report.text.power_text`, :func:`analysis.report.latex.tex_power`): per scenario the
+effects, their power at each N and the N for the target, and the power curves (``fig_power_curve``). A
+power.json that is not a power document stops the report with one line naming the file and what is wrong.
 """
 
 from __future__ import annotations
@@ -45,13 +51,16 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.errors import AnalysisError
-from analysis.report.latex import render_tex
+from analysis.report import figures as report_figures
+from analysis.report.latex import render_tex, tex_power
 from analysis.report.measures import SIMULATED_NOTICE, SUBJECT
 from analysis.report.page import render_page
 from analysis.report.paper import compare
+from analysis.report.power_figure import power_figure
+from analysis.report.power_results import power_file, read_power
 from analysis.report.results import Headline, Study, StudyResults, analyse_study, read_study
 from analysis.report.study_figures import StudyFigures, draw_figures
-from analysis.report.text import page_text
+from analysis.report.text import page_text, power_text
 from analysis.report.trial_table import TrialProblem
 
 PROBLEM_COLUMNS = ["file", "kind", "excluded", "participant", "scenario", "condition", "attempt", "message"]
@@ -81,6 +90,8 @@ class ReportResult:
     results: dict = field(repr=False, default_factory=dict)
     caveats: list[str] = field(default_factory=list)
     """Problems of files (or of the registry) that were analysed all the same, one line each."""
+    power: Path | None = None
+    """The power document shown in the report's power section (None: the data folder has none)."""
 
     def summary_lines(self) -> list[str]:
         lines = []
@@ -106,6 +117,8 @@ def build_report(
     """
     t0 = time.perf_counter()
     study = read_study(data_dir)
+    power_path = power_file(study.data_dir)
+    power = read_power(power_path)  # checked before anything is written
     if not replace:
         refuse_existing_report(Path(out_dir) if out_dir is not None else study.data_dir / "report")
     out = report_folder(study.data_dir, out_dir)
@@ -113,10 +126,28 @@ def build_report(
     results.document["against_the_paper"] = [c.to_dict() for c in compare(results.document["scenarios"])]
     try:
         figs = draw_figures(study, results, out) if draw else None
+        power_fig = report_figures.save(power_figure(power), out, POWER_FIGURE) if power and draw else None
     except OSError as exc:  # an unwritable folder, a full disk
         raise AnalysisError(f"cannot write the figures into {out}: {exc.strerror or exc}") from exc
-    paths = write_report(out, study, results, figs)
-    return _result(paths, study, results, figs, seconds=time.perf_counter() - t0)
+    section = None if power is None else PowerSection(power, power_path, power_fig)
+    paths = write_report(out, study, results, figs, section)
+    res = _result(paths, study, results, figs, seconds=time.perf_counter() - t0)
+    if section is not None:
+        res.power = power_path
+        res.figures += [] if power_fig is None else [power_fig.png, power_fig.svg]
+    return res
+
+
+POWER_FIGURE = "fig_power_curve"
+
+
+@dataclass(frozen=True)
+class PowerSection:
+    """The data folder's power document, its path and its figure as saved in the report folder (or None)."""
+
+    doc: dict
+    path: Path
+    figure: report_figures.Saved | None
 
 
 REPORT_FILES = ("report.html", "results.json", "trials.csv", "questionnaire.csv", "problems.csv", "results.tex")
@@ -153,8 +184,9 @@ def report_folder(data_dir: Path, out_dir: str | Path | None) -> Path:
     return out
 
 
-def write_report(out: Path, study: Study, results: StudyResults, figs: StudyFigures | None) -> dict[str, Path]:
-    """Write the tables, results.json, results.tex and report.html; their paths by kind."""
+def write_report(out: Path, study: Study, results: StudyResults, figs: StudyFigures | None,
+                 power: PowerSection | None = None) -> dict[str, Path]:
+    """Write the tables, results.json, results.tex and report.html (with ``power``'s section); their paths."""
     paths = {
         "html": out / "report.html",
         "json": out / "results.json",
@@ -171,8 +203,11 @@ def write_report(out: Path, study: Study, results: StudyResults, figs: StudyFigu
         except OSError as exc:
             raise AnalysisError(f"cannot write {paths[kind]}: {exc.strerror or exc}") from exc
     _write(paths["json"], json.dumps(results.document, indent=2, ensure_ascii=False, allow_nan=False) + "\n")
-    _write(paths["tex"], render_tex(study, results))
-    _write(paths["html"], render_page(page_text(study, results, figs)))
+    n = int(study.trials[SUBJECT].nunique())
+    tex_section = None if power is None else tex_power(power.doc, power.figure.png.name if power.figure else "")
+    html_section = None if power is None else power_text(power.doc, str(power.path), power.figure, n)
+    _write(paths["tex"], render_tex(study, results, tex_section))
+    _write(paths["html"], render_page(page_text(study, results, figs, html_section)))
     return paths
 
 

@@ -23,6 +23,9 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 
 import pandas as pd
@@ -33,7 +36,8 @@ from analysis.report.trial_table import condition_order
 from analysis.stats import power as pw
 from analysis.stats.render import DASH, table
 
-JSON_FILE, CSV_FILE = "power.json", "power.csv"
+JSON_FILE, CSV_FILE, SCHEMA_FILE = "power.json", "power.csv", "power.schema.json"
+POWER_FOLDER = "power"
 CSV_COLUMNS = ["scenario", "metric", "test", "a", "b", "n", "power", "lo", "hi", "studies", "significant",
                "undefined", "analytic_power", "partial_eta_sq", "cohens_f", "eta_sq", "f_gpower", "mean_corr",
                "epsilon", "dz"]
@@ -155,15 +159,51 @@ def write_power(doc: dict, out_dir: str | Path) -> tuple[Path, Path]:
     return out / JSON_FILE, out / CSV_FILE
 
 
-def read_power(folder: str | Path) -> dict | None:
-    """``power.json`` of a folder (None when there is none) — for the report's power section."""
-    path = Path(folder) / JSON_FILE
+def power_file(data_dir: str | Path) -> Path:
+    """Where ``navstudy power DATA`` writes a data folder's power document (and where the report reads it):
+    ``DATA/power/power.json``."""
+    return Path(data_dir) / POWER_FOLDER / JSON_FILE
+
+
+@lru_cache(maxsize=1)
+def _validator():
+    from jsonschema import Draft202012Validator
+
+    schema = json.loads(resources.files("analysis.report").joinpath(SCHEMA_FILE).read_text(encoding="utf-8"))
+    return Draft202012Validator(schema)
+
+
+def check_power(doc: object, path: str | Path) -> dict:
+    """``doc`` if it is a power document (:data:`SCHEMA_FILE`), else :class:`AnalysisError` in one line naming
+    ``path``, where in the document and what is wrong."""
+    error = min(_validator().iter_errors(doc), key=lambda e: (len(e.absolute_path), str(e.absolute_path)),
+                default=None)
+    if error is not None:
+        where = "".join(f"[{k}]" if isinstance(k, int) else f".{k}" for k in error.absolute_path) or "the top level"
+        what = " ".join(error.message.split())
+        raise AnalysisError(f"{path}: not a power document of navstudy power: {where.lstrip('.')}: "
+                            f"{_short(what, 160)}; run `navstudy power` again")
+    return doc  # type: ignore[return-value]
+
+
+def read_power(path: str | Path) -> dict | None:
+    """The power document ``path`` (a ``power.json`` file, or a folder holding one), checked
+    (:func:`check_power`); None when there is none — for the report's power section."""
+    path = Path(path)
+    if path.is_dir() or path.name != JSON_FILE:
+        path = path / JSON_FILE
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise AnalysisError(f"{path}: not a readable power document ({exc}); run `navstudy power` again") from None
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise AnalysisError(f"{path}: not a power document (not UTF-8 text: {exc.reason}); "
+                            "run `navstudy power` again") from None
+    except ValueError as exc:
+        raise AnalysisError(f"{path}: not a power document (not JSON: {exc}); run `navstudy power` again") from None
+    except OSError as exc:
+        raise AnalysisError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+    return check_power(doc, path)
 
 
 def _now() -> str:
@@ -178,40 +218,87 @@ def _plain(x: object) -> object:
     raise TypeError(f"not JSON: {type(x).__name__}")
 
 
+def test_label(e: dict) -> str:
+    """``rm-ANOVA``, ``Friedman``, ``ttest CG-N–N``."""
+    return {"anova": "rm-ANOVA", "friedman": "Friedman"}.get(e["test"], f"{e['test']} {e['a']}–{e['b']}")
+
+
 def effect_label(e: dict) -> str:
-    """``"power_grid / lambda_min_info_mean: t CG-N–N"``."""
-    what = {"anova": "rm-ANOVA", "friedman": "Friedman"}.get(e["test"], f"{e['test']} {e['a']}–{e['b']}")
-    return f"{e['scenario']} / {e['metric']}: {what}"
+    """``"power_grid / lambda_min_info_mean: ttest CG-N–N"``."""
+    return f"{e['scenario']} / {e['metric']}: {test_label(e)}"
 
 
-def summary_rows(doc: dict, tests: Sequence[str] = ("anova", "ttest")) -> tuple[list[str], list[list[str]]]:
-    """``(headers, rows)`` of the power summary: one row per effect of the given ``tests`` — the power at
-    each N (Monte-Carlo for a simulation, analytic for a pilot, with the pilot's N among them), the N
-    reaching the target and the observed effect. The terminal table and the report's power section."""
-    sim = doc["kind"] == "simulation"
+@dataclass(frozen=True)
+class PowerEntry:
+    """One row of the power summary: the effect, its power at each of :func:`summary_sizes` (None: not
+    computed), the N reaching the target (None: none of the sizes, or not computed) and why it could not be
+    computed (``error``, then only for the ANOVA: one line per metric)."""
+
+    effect: dict
+    powers: list[float | None]
+    need: int | None
+    error: str | None = None
+
+    @property
+    def observed(self) -> dict:
+        return self.effect.get("observed") or {}
+
+
+def summary_sizes(doc: dict) -> list[int]:
+    """The N of the summary's columns: the simulated sizes, or the asked ones and the pilot's N."""
     pilot_n = (doc.get("source") or {}).get("n_participants")
-    sizes = list(doc["sizes"]) if sim or not pilot_n else sorted({*doc["sizes"], int(pilot_n)})
-    rows = []
+    if doc["kind"] == "simulation" or not pilot_n:
+        return list(doc["sizes"])
+    return sorted({*doc["sizes"], int(pilot_n)})
+
+
+def summary_entries(doc: dict, tests: Sequence[str] = ("anova", "ttest")) -> list[PowerEntry]:
+    """The effects of the given ``tests``, in the document's order (Monte-Carlo power for a simulation,
+    analytic for a pilot)."""
+    sizes = summary_sizes(doc)
+    out = []
     for e in doc["effects"]:
         if e["test"] not in tests:
             continue
         if "error" in e:
             if e["test"] == "anova":  # one line for the metric, not one per pair
-                rows.append([f"{e['scenario']} / {e['metric']}", *([DASH] * len(sizes)), DASH,
-                             "not computed: " + _short(e["error"])])
+                out.append(PowerEntry(e, [None] * len(sizes), None, e["error"]))
             continue
-        if sim:
+        if doc["kind"] == "simulation":
             pts = {p["n"]: (p["power"] if p["undefined"] < p["studies"] else None) for p in e["monte_carlo"]["curve"]}
             need = e["monte_carlo"]["n_for_target"]
-            need_text = f"{need}" if need is not None else f"> {max(sizes)}"
         else:
             pts = {n: (e["analytic"]["curve"] or {}).get(str(n)) for n in sizes}
             need = e["analytic"]["n_for_target"]
-            need_text = DASH if need is None else str(need)
-        rows.append([effect_label(e), *[_pct(pts.get(n)) for n in sizes], need_text, _size_text(e)])
+        out.append(PowerEntry(e, [pts.get(n) for n in sizes], need))
+    return out
+
+
+def summary_rows(doc: dict, tests: Sequence[str] = ("anova", "ttest")) -> tuple[list[str], list[list[str]]]:
+    """``(headers, rows)`` of the power summary (:func:`summary_entries`): the effect, the power at each N
+    (the pilot's N marked *), the N reaching the target and the observed effect — the terminal table and the
+    report's power table."""
+    sim = doc["kind"] == "simulation"
+    pilot_n = (doc.get("source") or {}).get("n_participants")
+    sizes = summary_sizes(doc)
+    rows = []
+    for entry in summary_entries(doc, tests):
+        e = entry.effect
+        if entry.error is not None:
+            rows.append([f"{e['scenario']} / {e['metric']}", *([DASH] * len(sizes)), DASH,
+                         "not computed: " + _short(entry.error)])
+            continue
+        rows.append([effect_label(e), *[_pct(x) for x in entry.powers], need_text(entry, doc), observed_text(e)])
     head = ["effect", *[f"N={n}" + ("*" if not sim and n == pilot_n else "") for n in sizes],
             f"N for {doc['target']:g}", "observed effect" + (" (pool)" if sim else " (pilot)")]
     return head, rows
+
+
+def need_text(entry: PowerEntry, doc: dict) -> str:
+    """The N for the target as text: the N, ``> largest N`` (simulated, not reached) or a dash."""
+    if entry.need is not None:
+        return str(entry.need)
+    return f"> {max(doc['sizes'])}" if doc["kind"] == "simulation" and entry.error is None else DASH
 
 
 def terminal_table(doc: dict, tests: Sequence[str] = ("anova", "ttest")) -> str:
@@ -219,7 +306,8 @@ def terminal_table(doc: dict, tests: Sequence[str] = ("anova", "ttest")) -> str:
     return table(*summary_rows(doc, tests))
 
 
-def _size_text(e: dict) -> str:
+def observed_text(e: dict) -> str:
+    """The observed effect in words: ``η²p 0.21, f 0.52, ρ 0.43`` (an ANOVA) or ``d_z 0.85`` (a pair)."""
     obs = e.get("observed") or {}
     if obs.get("partial_eta_sq") is not None:
         return f"η²p {obs['partial_eta_sq']:.2f}, f {obs['cohens_f']:.2f}, ρ {_pct(obs.get('mean_corr'))}"

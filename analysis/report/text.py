@@ -12,6 +12,7 @@ import pandas as pd
 from analysis.report import figures
 from analysis.report.measures import ALPHA, SECONDARY, SIMULATED_NOTICE, SUBJECT, WITHIN, metric_title, scenario_title
 from analysis.report.paper import Comparison, compare
+from analysis.report.power_results import need_text, observed_text, summary_entries, summary_sizes, test_label
 from analysis.report.results import Headline, MetricResult, Study, StudyResults
 from analysis.report.study_figures import RepresentativeFigure, StudyFigures
 from analysis.report.trial_table import condition_order
@@ -117,6 +118,29 @@ class NotesText:
 
 
 @dataclass(frozen=True)
+class PowerScenario:
+    title: str
+    table: Table
+
+
+@dataclass(frozen=True)
+class PowerText:
+    """The power section: where the power document came from and how it was computed (``how``), one table
+    per scenario (effect, power at each N, N for the target, observed effect), the power-curve figure and
+    the assumptions; ``stale``: a sentence when the document counts other participants than this report."""
+
+    file: str
+    generated: str
+    how: str
+    target: str
+    alpha: str
+    scenarios: list[PowerScenario]
+    figure: Image | None
+    assumptions: list[str]
+    stale: str = ""
+
+
+@dataclass(frozen=True)
 class PageText:
     title: str
     notice: str | None  # SIMULATED_NOTICE when any participant is simulated
@@ -134,6 +158,7 @@ class PageText:
     scenarios: list[ScenarioText]
     preferences: Image | None
     notes: NotesText
+    power: PowerText | None = None  # the data folder's power results (power/power.json), if any
 
 
 def anchor(text: str) -> str:
@@ -141,8 +166,9 @@ def anchor(text: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in text)
 
 
-def page_text(study: Study, results: StudyResults, figs: StudyFigures | None) -> PageText:
-    """Everything the page says (``figs`` None: drawn without figures)."""
+def page_text(study: Study, results: StudyResults, figs: StudyFigures | None, power: PowerText | None = None
+              ) -> PageText:
+    """Everything the page says (``figs`` None: drawn without figures; ``power``: :func:`power_text`)."""
     trials, table_ = study.trials, study.table
     prefs = None if figs is None else figs.preferences
     prefs_alt = "number of participants who preferred each condition, per scenario"
@@ -163,6 +189,7 @@ def page_text(study: Study, results: StudyResults, figs: StudyFigures | None) ->
         scenarios=[scenario_text(study, s, results.metrics[s], figs) for s in study.scenarios],
         preferences=None if prefs is None else image(prefs, prefs_alt),
         notes=notes_text(study, results),
+        power=power,
     )
 
 
@@ -389,3 +416,52 @@ def _dropped(results: StudyResults) -> list[str]:
         for m, rep in per.items()
         for subject in rep.get("dropped_subjects", [])
     ]
+
+
+def power_how(doc: dict) -> str:
+    """How the power document was computed, in one sentence."""
+    src = doc.get("source") or {}
+    if doc["kind"] == "simulation":
+        pool = src.get("pool") or {}
+        band = {"wilson": "Wilson", "beta": "Clopper–Pearson"}.get(src.get("band"), str(src.get("band", "")))
+        return (f"Monte-Carlo: {src.get('studies', '?')} simulated studies of each size N, drawn from a pool of "
+                f"{pool.get('size', '?')} simulated participants (seed {pool.get('seed', '?')}) with a fresh "
+                f"Williams plan each and analysed with this report's tests; power = the share of studies with "
+                f"p < α ({band} 95 % band in the figure). The observed effects are the whole pool's.")
+    return (f"Analytic, from the observed effects of {src.get('data_dir', 'the pilot')} "
+            f"(N = {src.get('n_participants', '?')}) taken as the true ones (* the pilot's N).")
+
+
+def power_text(doc: dict, path: str, saved: figures.Saved | None, n_participants: int | None = None) -> PowerText:
+    """The power section of a power document (:mod:`analysis.report.power_results`; ``saved``: its figure)."""
+    sizes = summary_sizes(doc)
+    pilot_n = (doc.get("source") or {}).get("n_participants")
+    head = ["effect", *[f"N={n}" + ("*" if doc["kind"] == "pilot" and n == pilot_n else "") for n in sizes],
+            f"N for {doc['target']:g}", "observed effect" + (" (pool)" if doc["kind"] == "simulation" else "")]
+    by_scenario: dict[str, list[tuple[list[str], bool]]] = {}
+    for entry in summary_entries(doc):
+        e = entry.effect
+        name = f"{e.get('metric_title') or metric_title(e['metric'])}: {test_label(e)}"
+        if entry.error is not None:
+            cells = [name, *["—"] * len(sizes), "—", f"not computed: {entry.error}"]
+        else:
+            cells = [name, *[_power_cell(x) for x in entry.powers], need_text(entry, doc), observed_text(e)]
+        reached = entry.powers[-1] is not None and entry.powers[-1] >= doc["target"]
+        by_scenario.setdefault(e["scenario"], []).append((cells, reached))
+    stale = ""
+    if doc["kind"] == "pilot" and n_participants is not None and pilot_n not in (None, n_participants):
+        stale = (f"The power document counts {pilot_n} participants and this report {n_participants}: run "
+                 "`navstudy power` on this folder again.")
+    alt = "power against the number of participants N per scenario and metric, with the target power"
+    return PowerText(
+        file=path, generated=str(doc.get("generated", "")), how=power_how(doc), target=f"{doc['target']:g}",
+        alpha=f"{doc['alpha']:g}",
+        scenarios=[PowerScenario(scenario_title(s), table(head, [c for c, _ in rows], [b for _, b in rows]))
+                   for s, rows in by_scenario.items()],
+        figure=None if saved is None else image(saved, alt), assumptions=[str(a) for a in doc.get("assumptions", [])],
+        stale=stale,
+    )
+
+
+def _power_cell(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f}"

@@ -204,7 +204,7 @@ def _err(*a: object) -> None:
 
 def cmd_power(args: argparse.Namespace) -> int:
     from analysis.errors import AnalysisError
-    from analysis.report.power_results import pilot_power, terminal_table
+    from analysis.report.power_results import pilot_power, power_file, terminal_table
     from experiment.app.engine import Interrupted
 
     if args.simulate == (args.data is not None):
@@ -221,7 +221,7 @@ def cmd_power(args: argparse.Namespace) -> int:
             out = args.out or Path("power")
         else:
             doc = pilot_power(args.data, args.n, alpha=args.alpha, target=args.target)
-            out = args.out or Path(args.data) / "power"
+            out = args.out or power_file(args.data).parent
         files = _write(doc, out)
     except Interrupted as exc:
         _err(f"navstudy power: {exc}")
