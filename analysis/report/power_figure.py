@@ -1,10 +1,11 @@
 """The power curves of a power document (:mod:`analysis.report.power_results`), drawn with matplotlib.
 
-:func:`power_figure`: one panel per scenario × metric, power against the number of participants N: the
-rm-ANOVA's Monte-Carlo power (points, its confidence band shaded), Friedman's (hollow points), the
-analytic rm-ANOVA curve (dashed: from the pilot's or the whole pool's effect sizes) and the target power
-(a grey line); a pilot's N is marked. :func:`pairs_figure`: the same panels for the post hoc pairs
-(paired t-tests, Bonferroni), one colour per pair. :func:`save_power_figures` writes both as PNG and SVG.
+:func:`power_figure`: one row of panels per scenario, one panel per tested measure, power against the
+number of participants N: the rm-ANOVA's Monte-Carlo power (points at the simulated N, its 95 %
+confidence band shaded), Friedman's (hollow points), the analytic rm-ANOVA curve (dashed: from the pilot's
+or the whole pool's effect sizes) and the target power (a grey line, in the legend); a pilot's N is marked.
+:func:`pairs_figure`: the same panels for the post hoc pairs (paired t-tests, Bonferroni), one colour per
+pair. :func:`save_power_figures` writes both as PNG and SVG.
 """
 
 from __future__ import annotations
@@ -14,24 +15,26 @@ from pathlib import Path
 
 from matplotlib import rc_context
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from analysis.report import figures
-from analysis.report.measures import scenario_title
+from analysis.report.measures import METRIC_SPECS, scenario_title
 
-_RC = {"font.size": 8}
+_RC = {"font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "legend.fontsize": 8.5}
+ANOVA_COLOR, FRIEDMAN_COLOR, ANALYTIC_COLOR, TARGET_COLOR = "#0072B2", "#009E73", "#D55E00", "#7a7a7a"
 PAIR_COLORS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#000000", "#7a7a7a")
+BANDS = {"wilson": "Wilson", "beta": "Clopper–Pearson"}
+_FIG_TITLES = {s.name: s.fig_title or s.title for s in METRIC_SPECS}
 
 
-def _panels(doc: dict) -> list[tuple[str, str, str]]:
-    seen: dict[tuple[str, str], str] = {}
+def _rows(doc: dict) -> list[tuple[str, list[tuple[str, str]]]]:
+    """``[(scenario, [(metric, its title), …]), …]`` in the document's order."""
+    out: dict[str, dict[str, str]] = {}
     for e in doc["effects"]:
-        seen.setdefault((e["scenario"], e["metric"]), e.get("metric_title") or e["metric"])
-    return [(s, m, t) for (s, m), t in seen.items()]
-
-
-def _grid(n: int) -> tuple[int, int]:
-    cols = min(n, 4)
-    return max(1, -(-n // cols)), max(1, cols)
+        out.setdefault(e["scenario"], {}).setdefault(e["metric"], _FIG_TITLES.get(e["metric"]) or
+                                                     e.get("metric_title") or e["metric"])
+    return [(s, list(per.items())) for s, per in out.items()]
 
 
 def _effect(doc: dict, scenario: str, metric: str, test: str) -> list[dict]:
@@ -49,66 +52,96 @@ def _analytic(e: dict, top: int) -> tuple[list[int], list[float]]:
     return [n for n, _ in pts], [p for _, p in pts]
 
 
-def _frame(ax, doc: dict, title: str, top: int) -> None:
-    ax.axhline(doc["target"], color="#999999", lw=0.8, zorder=0)
-    ax.set_ylim(0, 1.02)
-    ax.set_xlim(2, top + 1)
-    ax.set_title(title, fontsize=8)
-    ax.set_xlabel("participants N")
-    ax.set_ylabel("power")
-    ax.grid(alpha=0.25, lw=0.5)
-
-
 def _top(doc: dict) -> int:
     return max([*doc["sizes"], int((doc.get("source") or {}).get("n_participants") or 0), 12]) + 2
 
 
-def power_figure(doc: dict) -> Figure:
-    """The rm-ANOVA (and Friedman) power per scenario × metric (module docstring)."""
-    panels = _panels(doc)
-    rows, cols = _grid(len(panels))
+def _panels(doc: dict, suffix: str = "") -> tuple[Figure, list[tuple[object, str, str]]]:
+    """The figure: a row per scenario (its title above the row), a panel per measure, the frame drawn."""
+    rows = _rows(doc)
+    cols = max([len(m) for _, m in rows] or [1])
     top = _top(doc)
+    fig = Figure(figsize=(2.9 * cols, 2.55 * max(1, len(rows)) + 0.45), layout="constrained")
+    subs = fig.subfigures(max(1, len(rows)), 1, squeeze=False)[:, 0]
+    out = []
+    for sub, (scenario, metrics) in zip(subs, rows, strict=False):
+        sub.suptitle(scenario_title(scenario) + suffix, fontsize=10, fontweight="bold")
+        axes = sub.subplots(1, cols, squeeze=False, sharey=True)[0]
+        for i, ax in enumerate(axes):
+            if i >= len(metrics):
+                ax.set_visible(False)
+                continue
+            metric, title = metrics[i]
+            ax.axhline(doc["target"], color=TARGET_COLOR, lw=0.9, zorder=0)
+            ax.set_ylim(0, 1.02)
+            sim = sorted({int(n) for n in doc["sizes"]}) if doc["kind"] == "simulation" else []
+            ax.set_xlim(*((sim[0] - 1.5, sim[-1] + 1.5) if sim else (2, top + 1)))
+            if sim:
+                ax.set_xticks(sim)
+            ax.set_title(title)
+            ax.set_xlabel("participants N")
+            if i == 0:
+                ax.set_ylabel("power")
+            ax.grid(alpha=0.25, lw=0.5)
+            out.append((ax, scenario, metric))
+    return fig, out
+
+
+def _legend(fig: Figure, extra: list[tuple[object, str]]) -> None:
+    handles: dict[str, object] = {}
+    for ax in fig.get_axes():
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    for h, lab in extra:
+        handles.setdefault(lab, h)
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncols=min(5, len(handles)),
+                   frameon=False)
+
+
+def power_figure(doc: dict) -> Figure:
+    """The rm-ANOVA (and Friedman) power per scenario × measure (module docstring)."""
+    band = BANDS.get((doc.get("source") or {}).get("band"), "Wilson")
     with rc_context(_RC):
-        fig = Figure(figsize=(3.1 * cols, 2.5 * rows), layout="constrained")
-        axes = fig.subplots(rows, cols, squeeze=False)
-        for ax, (s, m, title) in zip(axes.flat, panels, strict=False):
-            _frame(ax, doc, f"{scenario_title(s)}\n{title}", top)
+        fig, panels = _panels(doc)
+        top = _top(doc)
+        has_band = False
+        for ax, s, m in panels:
             for e in _effect(doc, s, m, "anova"):
                 n, p, lo, hi = _curve(e)
                 if n:
-                    ax.fill_between(n, lo, hi, color="#0072B2", alpha=0.18, lw=0)
-                    ax.plot(n, p, "o-", color="#0072B2", ms=3, lw=1, label="rm-ANOVA (simulated)")
+                    has_band = True
+                    ax.fill_between(n, lo, hi, color=ANOVA_COLOR, alpha=0.18, lw=0)
+                    ax.plot(n, p, "o-", color=ANOVA_COLOR, ms=3.5, lw=1.2, label="rm-ANOVA (simulated studies)")
                 an, ap = _analytic(e, top)
                 if an:
-                    label = "rm-ANOVA (analytic, pool)" if doc["kind"] == "simulation" else "rm-ANOVA (analytic)"
-                    ax.plot(an, ap, "--", color="#D55E00", lw=1, label=label)
+                    label = "rm-ANOVA (analytic, pool's effect)" if doc["kind"] == "simulation" else \
+                        "rm-ANOVA (analytic, pilot's effect)"
+                    ax.plot(an, ap, "--", color=ANALYTIC_COLOR, lw=1, label=label)
             for e in _effect(doc, s, m, "friedman"):
                 n, p, _, _ = _curve(e)
                 if n:
-                    ax.plot(n, p, "o:", mfc="none", color="#009E73", ms=3, lw=0.8, label="Friedman (simulated)")
+                    ax.plot(n, p, "o:", mfc="none", color=FRIEDMAN_COLOR, ms=3.5, lw=0.9,
+                            label="Friedman (simulated studies)")
             pilot_n = (doc.get("source") or {}).get("n_participants")
             if doc["kind"] == "pilot" and pilot_n:
                 ax.axvline(pilot_n, color="#7a7a7a", lw=0.8, ls=":", label=f"pilot N = {pilot_n}")
-        for ax in list(axes.flat)[len(panels):]:
-            ax.set_visible(False)
-        _legend(fig, axes)
+        extra = [(Patch(color=ANOVA_COLOR, alpha=0.18, lw=0), f"95 % Monte-Carlo band ({band})")] if has_band else []
+        extra.append((Line2D([], [], color=TARGET_COLOR, lw=0.9), f"target power {doc['target']:g}"))
+        _legend(fig, extra)
     return fig
 
 
 def pairs_figure(doc: dict) -> Figure:
-    """The post hoc pairs' power per scenario × metric, one colour per pair (Monte-Carlo points with their
+    """The post hoc pairs' power per scenario × measure, one colour per pair (Monte-Carlo points with their
     band when simulated, else the analytic curves)."""
-    panels = _panels(doc)
-    rows, cols = _grid(len(panels))
-    top = _top(doc)
     with rc_context(_RC):
-        fig = Figure(figsize=(3.1 * cols, 2.5 * rows), layout="constrained")
-        axes = fig.subplots(rows, cols, squeeze=False)
-        for ax, (s, m, title) in zip(axes.flat, panels, strict=False):
-            _frame(ax, doc, f"{scenario_title(s)}\n{title} — post hoc pairs", top)
+        fig, panels = _panels(doc, " — post hoc pairs (paired t-tests, Bonferroni)")
+        top = _top(doc)
+        for ax, s, m in panels:
             for i, e in enumerate(_effect(doc, s, m, "ttest")):
                 color = PAIR_COLORS[i % len(PAIR_COLORS)]
-                label = f"{e['a']}–{e['b']}"
+                label = f"{e['a']} vs {e['b']}"
                 n, p, lo, hi = _curve(e)
                 if n:
                     ax.fill_between(n, lo, hi, color=color, alpha=0.10, lw=0)
@@ -116,22 +149,8 @@ def pairs_figure(doc: dict) -> Figure:
                 else:
                     an, ap = _analytic(e, top)
                     ax.plot(an, ap, "-", color=color, lw=0.9, label=label)
-        for ax in list(axes.flat)[len(panels):]:
-            ax.set_visible(False)
-        axes.flat[0].legend(fontsize=6, loc="lower right", frameon=False)
+        _legend(fig, [(Line2D([], [], color=TARGET_COLOR, lw=0.9), f"target power {doc['target']:g}")])
     return fig
-
-
-def _legend(fig: Figure, axes) -> None:
-    handles, labels = {}, []
-    for ax in axes.flat:
-        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
-            if lab not in handles:
-                handles[lab] = h
-                labels.append(lab)
-    if labels:
-        fig.legend([handles[lab] for lab in labels], labels, loc="outside lower center", ncols=min(4, len(labels)),
-                   frameon=False, fontsize=7)
 
 
 def save_power_figures(doc: dict, out_dir: str | Path, stems: Sequence[str] = ("power_curve", "power_pairs")
