@@ -76,19 +76,41 @@ class TrialResult:
         return self.outcome["duration_s"] / self.wall_seconds if self.wall_seconds > 0 else math.inf
 
 
+@dataclass(frozen=True)
+class _Shown:
+    """How a condition shows the feedback f_usr of eq. (5) (the protocol's ``[feedback]``, taken once)."""
+
+    mode: str
+    arrow_scale: float
+    force_gain: float
+    force_max: float
+
+    @classmethod
+    def of(cls, protocol: Protocol, condition: Condition) -> _Shown:
+        fb = protocol.feedback
+        return cls(condition.feedback, fb.arrow_scale, fb.force_gain, fb.force_max)
+
+    def render(self, feedback: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(arrow, force): ``feedback * arrow_scale``; ``feedback * force_gain`` scaled down to ``force_max``
+        when longer (its length by ``np.hypot``, needed only when the squared length is near or above it)."""
+        if self.mode == "arrow":
+            return np.array((feedback[0] * self.arrow_scale, feedback[1] * self.arrow_scale)), None
+        if self.mode == "force":
+            fx, fy = float(feedback[0]) * self.force_gain, float(feedback[1]) * self.force_gain
+            force = np.array((fx, fy))
+            if fx * fx + fy * fy < self.force_max * self.force_max * (1.0 - 1e-9):
+                return None, force  # surely within force_max
+            size = float(np.hypot(fx, fy))
+            if size > self.force_max:
+                force = force * (self.force_max / size)
+            return None, force
+        return None, None
+
+
 def rendered_feedback(protocol: Protocol, condition: Condition, feedback: np.ndarray) -> tuple[np.ndarray | None,
                                                                                             np.ndarray | None]:
-    """(arrow, force) shown to the participant for the feedback f_usr of eq. (5) under ``condition``."""
-    fb = protocol.feedback
-    if condition.feedback == "arrow":
-        return feedback * fb.arrow_scale, None
-    if condition.feedback == "force":
-        force = feedback * fb.force_gain
-        size = float(np.hypot(*force))
-        if size > fb.force_max:
-            force = force * (fb.force_max / size)
-        return None, force
-    return None, None
+    """(arrow, force) shown to the participant for the feedback f_usr (2,) of eq. (5) under ``condition``."""
+    return _Shown.of(protocol, condition).render(feedback)
 
 
 @dataclass
@@ -107,7 +129,8 @@ class _Tally:
         return cls(np.empty(n), lam_start, np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)))
 
     def add(self, k: int, state, u_h: np.ndarray) -> None:
-        self.lam[k - 1] = lambda_min_information(state.ekf.P)
+        quality = state.quality  # λ_min(P⁻¹) of the step's estimate, when the plant has computed it
+        self.lam[k - 1] = quality.lambda_min_info if quality is not None else lambda_min_information(state.ekf.P)
         self.true_xy[k - 1] = state.q_true[:2]
         self.est_xy[k - 1] = state.ekf.q[:2]
         self.u_h[k - 1] = u_h
@@ -240,7 +263,8 @@ class _Loop:
         # the outputs before the first step (dt = 0: nothing moves) give the first observation
         _, out0 = self.ctrl.step(self.state.ctrl, self.state.ekf.q, self.state.ekf.P, np.zeros(2), 0.0, condition)
         self.usr = out0.usr
-        self.arrow, self.force = rendered_feedback(protocol, condition, out0.feedback)
+        self.shown = _Shown.of(protocol, condition)
+        self.arrow, self.force = self.shown.render(out0.feedback)
         self.tally = _Tally.for_steps(self.rates.n_max, lambda_min_information(self.state.ekf.P))
         checkpoint = station.checkpoint if station is not None else None
         self.live = LiveLoop(self.dt, device, prompt=pause_prompt, checkpoint=checkpoint) if device.paced else None
@@ -275,7 +299,7 @@ class _Loop:
     def read(self, obs: Observation):
         cmd = self.device.read(obs)
         u_h = np.asarray(cmd.u_h, dtype=float)
-        if u_h.shape != (2,) or not np.all(np.isfinite(u_h)):
+        if u_h.shape != (2,) or not (math.isfinite(u_h[0]) and math.isfinite(u_h[1])):
             raise DeviceDataError(f"device {self.device.name!r} gave the command u_h = {u_h.tolist()!r} at t = "
                                   f"{self.state.t:.3f} s: expected two finite numbers (m/s)", device=self.device.name)
         return cmd, u_h
@@ -288,7 +312,7 @@ class _Loop:
         self.k += 1
         o = s.last_output
         self.usr = o.usr
-        self.arrow, self.force = rendered_feedback(self.protocol, self.condition, o.feedback)
+        self.arrow, self.force = self.shown.render(o.feedback)
         if self.force is not None:
             self.device.render_force(self.force)
         if self.live is not None:
@@ -297,9 +321,10 @@ class _Loop:
         self.tally.add(self.k, s, u_h)
         return events
 
-    def record(self, u_h: np.ndarray, shown_force: np.ndarray, ended: bool, events: list) -> None:
+    def record(self, u_h: np.ndarray, shown_force: np.ndarray | None, ended: bool, events: list) -> None:
+        """The step's messages (``shown_force``: the force on the hand during the step, None for none)."""
         if self.writer is not None:
-            messages.record_step(self, u_h, shown_force, ended, events)
+            messages.record_step(self, u_h, np.zeros(2) if shown_force is None else shown_force, ended, events)
 
     def done(self, ended: bool) -> bool:
         """True when the scenario is done (the switches) or the operator ended a scenario that allows it."""
@@ -320,7 +345,7 @@ class _Loop:
             if self.live is not None:
                 self.live.before_step(self.k, self.state.t)
             cmd, u_h = self.read(self.observe())
-            shown_force = np.zeros(2) if self.force is None else self.force
+            shown_force = self.force
             events = self.advance(u_h)
             self.record(u_h, shown_force, cmd.ended, events)
             if progress is not None and self.k % 200 == 0:

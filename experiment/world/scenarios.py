@@ -117,14 +117,12 @@ def _point_segment(x0: float, y0: float, x1: float, y1: float, px: float, py: fl
 
 
 @njit(cache=True)
-def _new_visits(x0: float, y0: float, x1: float, y1: float, pts: np.ndarray, radius: float,
-                visited: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The indices (ascending) of the points not yet ``visited`` within ``radius`` of the segment, and their
-    segment parameters (:func:`segment_point_distance`'s, for those points only)."""
+def _new_visits(x0: float, y0: float, x1: float, y1: float, pts: np.ndarray, radius: float, visited: np.ndarray,
+                idx: np.ndarray, tau: np.ndarray) -> int:
+    """How many points not yet ``visited`` are within ``radius`` of the segment; their indices (ascending)
+    and segment parameters (:func:`segment_point_distance`'s) go to the front of ``idx`` and ``tau``."""
     dx, dy = x1 - x0, y1 - y0
     l2 = dx * dx + dy * dy
-    idx = np.empty(pts.shape[0], np.int64)
-    tau = np.empty(pts.shape[0])
     n = 0
     for k in range(pts.shape[0]):
         if not visited[k]:
@@ -132,7 +130,17 @@ def _new_visits(x0: float, y0: float, x1: float, y1: float, pts: np.ndarray, rad
             if d <= radius:
                 idx[n], tau[n] = k, t
                 n += 1
-    return idx[:n], tau[:n]
+    return n
+
+
+@njit(cache=True)
+def _tile_visits(seg: np.ndarray, pts: np.ndarray, radius: float, visited: np.ndarray, idx: np.ndarray,
+                 tau: np.ndarray) -> tuple[int, int]:
+    """:func:`_new_visits` of the real (``seg[0]``) and the estimated robot's (``seg[1]``) step segment
+    (x0, y0, x1, y1) against their own visited tiles (``visited[0]``, ``[1]``); the rows of idx/tau."""
+    n_real = _new_visits(seg[0, 0], seg[0, 1], seg[0, 2], seg[0, 3], pts, radius, visited[0], idx[0], tau[0])
+    n_est = _new_visits(seg[1, 0], seg[1, 1], seg[1, 2], seg[1, 3], pts, radius, visited[1], idx[1], tau[1])
+    return n_real, n_est
 
 
 def segment_point_distance(p0: np.ndarray, p1: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -166,7 +174,7 @@ def tile_grid(
 
 def _xy(p: Sequence[float] | np.ndarray) -> tuple[float, float]:
     """(x, y) of a position given as (x, y, ...) — an array (the loop's poses) or any sequence."""
-    if type(p) is np.ndarray and p.ndim == 1 and p.shape[0] >= 2 and p.dtype == np.float64:
+    if type(p) is np.ndarray and p.ndim == 1 and p.shape[0] >= 2:
         return float(p[0]), float(p[1])
     a = np.asarray(p, dtype=float).ravel()
     if a.size < 2:
@@ -410,8 +418,10 @@ class MonitoringState:
 
     def reset(self) -> None:
         k = self.tile_centres.shape[0]
-        self.visited_real = np.zeros(k, dtype=bool)
-        self.visited_estimated = np.zeros(k, dtype=bool)
+        self._visited = np.zeros((2, k), dtype=bool)  # rows: real, estimated (views below)
+        self.visited_real, self.visited_estimated = self._visited[0], self._visited[1]
+        self._visited_rows = (self.visited_real, self.visited_estimated)
+        self._hits, self._taus = np.empty((2, k), dtype=np.int64), np.empty((2, k))  # _tile_visits' output
         self.visit_time_real = np.full(k, np.nan)
         self.visit_time_estimated = np.full(k, np.nan)
         self.ended_by: str | None = None
@@ -445,17 +455,19 @@ class MonitoringState:
                                               visited=_readonly(self.visited_estimated))
         return self._display
 
-    def _visit(self, by: Actor, p0: tuple[float, float], p1: tuple[float, float], visited: np.ndarray,
-               times: np.ndarray, t0: float, t: float) -> list[TaskEvent]:
-        new, tau = _new_visits(p0[0], p0[1], p1[0], p1[1], self._centres, self.radius, visited)
-        if new.size == 0:
+    def _events(self, row: int, by: Actor, n: int, seg: np.ndarray, t0: float, t: float) -> list[TaskEvent]:
+        """The ``n`` new visits found for robot ``row`` (0 real, 1 estimated) on its segment ``seg[row]``."""
+        if n == 0:
             return []
+        new, tau = self._hits[row, :n], self._taus[row, :n]
         order = np.argsort(tau, kind="stable")  # in the order they were passed
         new, tau = new[order], tau[order]
-        visited[new] = True
+        self._visited_rows[row][new] = True
+        times = self.visit_time_real if row == 0 else self.visit_time_estimated
         times[new] = t0 + tau * (t - t0)
-        dx, dy = p1[0] - p0[0], p1[1] - p0[1]
-        return [TaskEvent("tile_visited", int(j), by, float(times[j]), p0[0] + float(tj) * dx, p0[1] + float(tj) * dy)
+        x0, y0, x1, y1 = (float(v) for v in seg[row])
+        dx, dy = x1 - x0, y1 - y0
+        return [TaskEvent("tile_visited", int(j), by, float(times[j]), x0 + float(tj) * dx, y0 + float(tj) * dy)
                 for j, tj in zip(new, tau, strict=True)]
 
     def step(
@@ -472,12 +484,12 @@ class MonitoringState:
             return []
         t0 = t if self._t_last is None else self._t_last
         self._t_last = t
-        events = self._visit("real", _xy(true_prev), _xy(true_now), self.visited_real, self.visit_time_real, t0, t)
-        seen = self._visit("estimated", _xy(est_prev), _xy(est_now), self.visited_estimated,
-                           self.visit_time_estimated, t0, t)
-        if seen:
+        seg = np.array((_xy(true_prev) + _xy(true_now), _xy(est_prev) + _xy(est_now)))
+        n_real, n_est = _tile_visits(seg, self._centres, self.radius, self._visited, self._hits, self._taus)
+        events = self._events(0, "real", n_real, seg, t0, t)
+        if n_est:
             self._display = None
-            events += seen
+            events += self._events(1, "estimated", n_est, seg, t0, t)
         lim = self.time_limit
         if lim is not None and t >= lim and self.ended_by is None:
             self.ended_by = "time_limit"
