@@ -99,8 +99,8 @@ def _simulation_options(p: argparse.ArgumentParser, *, sizes: str, studies: int,
     p.add_argument("--band", choices=("wilson", "beta"), default="wilson",
                    help="Monte-Carlo confidence band: Wilson (default) or Clopper–Pearson (beta)")
     p.add_argument("--wilcoxon", action="store_true",
-                   help="also simulate the report's Wilcoxon pairs (slow: with ties and N ≤ 13 each p is an exact "
-                        "permutation test over 2^N sign flips, seconds per pair)")
+                   help="also simulate the report's Wilcoxon pairs (their exact p with ties and N ≤ 13 from the "
+                        "signed-rank sum's distribution, as scipy's permutation test gives it)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

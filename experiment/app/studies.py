@@ -9,7 +9,7 @@ it the report's tests run as ``navstudy report`` runs them: the same tidy data p
 :func:`analysis.report.measures.metric_specs` (:func:`analysis.report.results.metric_data`), the same
 transform, and the report's test functions (:func:`analysis.stats.power.test_rows`: the rm-ANOVA with
 the p of the correction the report chooses, Friedman, the Bonferroni-adjusted paired t-tests, and with
-``wilcoxon=True`` the Wilcoxon pairs — off by default, see there why). One row per study × test: its
+``wilcoxon=True`` the Wilcoxon pairs, off by default). One row per study × test: its
 p-value (NaN when the report could not compute it) and its effect (partial η², Kendall's W, the mean
 difference a − b on the analysed scale). A test compares these with
 :func:`analysis.report.results.analyse_metric` on the same study.

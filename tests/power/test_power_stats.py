@@ -2,11 +2,15 @@
 statsmodels, closed-form binomial bands and a seeded Monte-Carlo run of the report's own ANOVA."""
 
 import math
+import warnings
 
 import numpy as np
 import pandas as pd
 import pingouin as pg
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats
 from statsmodels.stats.power import TTestPower
 
 from analysis.stats import power as pw
@@ -129,3 +133,28 @@ def test_no_effect_has_power_alpha_and_no_n():
     eff = _effect(0.0, 4, 0.5)
     assert pw.anova_power(eff, 20) == pytest.approx(0.05)
     assert pw.anova_n_for_power(eff) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(3, 10).flatmap(lambda n: st.tuples(st.lists(st.integers(0, 4), min_size=n, max_size=n),
+                                                      st.lists(st.integers(0, 4), min_size=n, max_size=n))),
+       st.sampled_from(["none", "sqrt"]))
+def test_the_wilcoxon_p_is_scipys_exactly_with_ties_and_zeros(xy, transform):
+    """Integer ratings (ties and zero differences everywhere): the convolution gives scipy's permutation p."""
+    x, y = (np.asarray(v, dtype=float) for v in xy)
+    if transform == "sqrt":
+        x, y = np.sqrt(x), np.sqrt(y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref = stats.wilcoxon(x, y).pvalue if np.any(x != y) else math.nan
+    assert pw.wilcoxon_p(x, y) == pytest.approx(ref, rel=0, abs=0, nan_ok=True)
+
+
+def test_the_wilcoxon_p_at_13_with_ties_and_beyond():
+    rng = np.random.default_rng(5)
+    x, y = rng.integers(0, 6, 13).astype(float), rng.integers(0, 6, 13).astype(float)
+    assert pw.wilcoxon_p(x, y) == stats.wilcoxon(x, y).pvalue  # scipy's 2¹³ sign flips, seconds
+    x, y = rng.normal(size=9), rng.normal(size=9)  # no ties: scipy's own exact distribution
+    assert pw.wilcoxon_p(x, y) == stats.wilcoxon(x, y).pvalue
+    x, y = rng.integers(0, 6, 20).astype(float), rng.integers(0, 6, 20).astype(float)  # n > 13: asymptotic
+    assert pw.wilcoxon_p(x, y) == stats.wilcoxon(x, y).pvalue
