@@ -2,9 +2,11 @@
 
 * :func:`metrics_only_realtime_factor` — simulated seconds per wall second of one metrics-only trial on
   one core (no file; what a power pool runs), after a warm-up trial (compiled kernels loaded);
-* :func:`cold_start_s` — wall seconds of a fresh Python process that runs its first trial with an empty
-  numba cache (``NUMBA_CACHE_DIR`` pointed at a new folder: every kernel compiled, as after a fresh
-  install), and the same with the existing cache (``warm_start_s``);
+* :func:`cold_start_s` — wall seconds of a fresh Python process that runs its first trial from a fresh
+  install: the wheel built from these sources (:mod:`experiment._build`, which ships numba's cache) and
+  installed with ``--target`` into a new folder; the same with an empty numba cache (``NUMBA_CACHE_DIR``
+  pointed at a new folder: every kernel compiled, ``cold_start_no_cache_s``) and with the existing cache
+  (``warm_start_s``);
 * :func:`dask_speedup_2_workers` — wall time of the same metrics-only trials (a pool's, fresh cache) on
   an embedded LocalCluster of 1 and of 2 worker processes, each warmed up first (start-up not counted);
   the speed-up is their ratio. On a machine whose cores are busy with other work it is lower than the
@@ -14,6 +16,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -55,22 +58,44 @@ def metrics_only_realtime_factor(scenario: str = "infrastructure_monitoring", se
             "wall_s": wall}
 
 
-def _first_trial_seconds(env: dict[str, str], scenario: str) -> float:
+def _first_trial_seconds(env: dict[str, str], scenario: str, cwd: str | None = None) -> float:
     t0 = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", _FIRST_TRIAL.format(scenario=scenario)], env=env, check=True,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, cwd=cwd)
     total = time.perf_counter() - t0
     float(done.stdout.strip().splitlines()[-1])  # the child got through its trial
     return total
 
 
+def _fresh_install(folder: Path) -> Path:
+    """Build the wheel of this checkout (the sources beside this package; no build isolation, so the
+    build step finds numba) into ``folder`` and install it with ``--target``; returns the target."""
+    source = Path(__file__).resolve().parents[2]
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check"]
+    build = folder / "build-source"  # a clean copy: a stale build/ of the checkout must not be reused
+    shutil.copytree(source, build, ignore=shutil.ignore_patterns(
+        "build", "dist", ".venv", "venv", ".git", "__pycache__", "*.egg-info", ".pytest_cache", ".ruff_cache"))
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(folder / "dist"),
+                    str(build)], check=True, capture_output=True, env=env)
+    wheel = next((folder / "dist").glob("navstudy-*.whl"))
+    target = folder / "site"
+    subprocess.run([*pip, "install", "--no-deps", "-q", "--target", str(target), str(wheel)], check=True,
+                   capture_output=True)
+    return target
+
+
 def cold_start_s(scenario: str = "power_grid") -> dict[str, float]:
-    """``{"cold_start_s", "warm_start_s"}``: a new process's first (metrics-only) trial, interpreter start
-    included, with an empty and with the existing numba cache."""
+    """``{"cold_start_s", "cold_start_no_cache_s", "warm_start_s"}``: a new process's first (metrics-only)
+    trial, interpreter start included: from a fresh install of the wheel (building it is not counted),
+    with an empty numba cache, and with the existing cache."""
+    plain = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    with tempfile.TemporaryDirectory(prefix="navstudy-wheel-") as folder:
+        target = _fresh_install(Path(folder))
+        fresh = _first_trial_seconds({**plain, "PYTHONPATH": str(target)}, scenario, cwd=folder)
     with tempfile.TemporaryDirectory(prefix="navstudy-cold-") as empty:
         cold = _first_trial_seconds({**os.environ, "NUMBA_CACHE_DIR": empty}, scenario)
-    warm_env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    return {"cold_start_s": cold, "warm_start_s": _first_trial_seconds(warm_env, scenario)}
+    return {"cold_start_s": fresh, "cold_start_no_cache_s": cold, "warm_start_s": _first_trial_seconds(plain, scenario)}
 
 
 def _warm(scenario: str) -> bool:
