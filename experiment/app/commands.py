@@ -179,17 +179,26 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from experiment.app.demo import StudyRunError, run_demo
+    from experiment.app.demo import DemoInterrupted, StudyRunError, run_demo
 
-    out = Path(args.out) if args.out else Path(f"navstudy-demo-{datetime.now():%Y%m%d-%H%M%S}")
+    if args.resume is not None and (args.out or args.participants is not None or args.quick):
+        raise UserError("--resume DIR finishes the demo study in DIR as it was started: "
+                        "leave out --out, --participants and --quick")
+    out = Path(args.resume or args.out or f"navstudy-demo-{datetime.now():%Y%m%d-%H%M%S}")
     n = args.participants if args.participants is not None else (4 if args.quick else 10)
     if n < 1:
         raise UserError(f"--participants must be at least 1, got {n}")
     try:
-        res = run_demo(out, n_participants=n, quick=args.quick, workers=args.workers)
+        res = run_demo(out, n_participants=n, quick=args.quick, workers=args.workers, scheduler=args.scheduler,
+                       resume=args.resume is not None)
     except StudyRunError as exc:
         raise UserError(str(exc)) from None
+    except DemoInterrupted as exc:
+        print(f"navstudy demo: {exc}", file=sys.stderr)
+        return 130
     print(f"simulated study: {res.participants} participants, {res.trials} trials in {res.wall_seconds:.0f} s")
+    if res.timings is not None:
+        print(res.timings.line(), file=sys.stderr)
     print(f"data: {res.data_dir}")
     rep = res.report
     if rep is not None:
@@ -274,7 +283,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="the new data folder (default ./navstudy-demo-<date-time>)")
     p.add_argument("--participants", type=int, metavar="N", help="how many simulated participants (default 10)")
     p.add_argument("--quick", action="store_true", help="a smoke test: 4 participants, time limits 30 s / 60 s")
-    p.add_argument("--workers", type=int, metavar="N", help="processes (default: the machine's cores)")
+    p.add_argument("--resume", metavar="DIR",
+                   help="finish an interrupted demo in DIR: its sessions resumed, then questionnaires and report")
+    g = p.add_argument_group("engine", "each participant's session is one task on Dask")
+    g.add_argument("--workers", type=_at_least(1), metavar="N",
+                   help="worker processes of the embedded LocalCluster (default: the machine's cores)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="tcp://HOST:PORT of a running `dask scheduler`, or its scheduler file (default: an embedded "
+                        "LocalCluster); the workers write the trials into the data folder, so it must be on a file "
+                        "system every worker sees at the same path (checked before the sessions start)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("trial", help="run one trial and write its MCAP file")

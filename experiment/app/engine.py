@@ -16,21 +16,26 @@ result found there is never computed again; a change of protocol, seed or code c
 
 The cluster is started only when something is left to compute, so a fully cached run starts none.
 Results stream back as they finish (:func:`distributed.as_completed`, a tqdm bar on a terminal) and each
-is written to the cache the moment it arrives. A worker that dies loses only the task it was running:
-the scheduler gives it to another worker (up to ``distributed.scheduler.allowed-failures`` times), and a
-task that raised is tried ``retries`` more times. Ctrl-C cancels what is still queued and raises
-:class:`Interrupted`, which says how much is done — all of it is in the cache, so running the same
-command again goes on from there.
+is written to the cache the moment it arrives. A long task can report progress finer than itself (the
+demo's sessions: one step per trial) with :func:`report_units`, an event the client subscribes to
+(:meth:`distributed.Client.subscribe_topic`); the bar then counts those :class:`Units`. A worker that
+dies loses only the task it was running: the scheduler gives it to another worker (up to
+``distributed.scheduler.allowed-failures`` times), and a task that raised is tried ``retries`` more
+times. Ctrl-C cancels what is still queued and raises :class:`Interrupted`, which says how much is done —
+all of it is in the cache, so running the same command again goes on from there.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
 import os
+import queue
 import sys
 import tempfile
+import time
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -42,8 +47,10 @@ from tqdm import tqdm
 from experiment import build_id
 from experiment.errors import UserError
 
-__all__ = ["Engine", "EngineConfig", "Interrupted", "Job", "ResultCache", "RunStats", "content_key",
-           "default_cache_dir"]
+__all__ = ["Engine", "EngineConfig", "Interrupted", "Job", "ResultCache", "RunStats", "Units", "content_key",
+           "default_cache_dir", "report_units"]
+
+UNITS_TOPIC = "navstudy-units"  # the event topic of report_units
 
 
 def content_key(kind: str, inputs: Mapping[str, Any]) -> str:
@@ -132,6 +139,68 @@ class RunStats:
         self.computed[kind] = self.computed.get(kind, 0) + computed
 
 
+@dataclass(frozen=True)
+class Units:
+    """Progress finer than a task, for :meth:`Engine.run`: the bar counts ``unit`` (e.g. trials) out of
+    ``total``. A task says how many units *it* has done so far with :func:`report_units` — an absolute count,
+    so a task retried after its worker died, which resumes, reports where it stands and nothing is counted
+    twice; an event lost with a dying worker is made up when the task ends: ``final(result)`` is its count
+    then. ``start``: units done before this run, by :class:`Job` key (a resumed study)."""
+
+    total: int
+    unit: str = "unit"
+    start: Mapping[str, int] = field(default_factory=dict)
+    final: Callable[[Any], int] | None = None
+
+
+def report_units(done: int, label: str = "") -> None:
+    """From inside a task run by :meth:`Engine.run` with ``units``: this task has done ``done`` units so far
+    (``label``: what it did last, shown next to the bar). Outside a Dask task (a serial call) it does nothing."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):
+        return
+    key = worker.get_current_task()
+    if key is not None:
+        worker.log_event(UNITS_TOPIC, {"key": str(key), "done": int(done), "label": str(label)})
+
+
+class _UnitBar:
+    """The client's side of :class:`Units`: the latest count of every task, summed into the bar."""
+
+    def __init__(self, units: Units, keys: Mapping[str, str], bar: tqdm):
+        self.units, self.keys, self.bar = units, keys, bar  # keys: Dask key -> Job key
+        self.latest = {**{k: int(n) for k, n in units.start.items()}, **{k: int(units.start.get(k, 0))
+                                                                       for k in keys.values()}}
+        self.events: queue.SimpleQueue = queue.SimpleQueue()  # filled on the client's event-loop thread
+
+    def handler(self, event: tuple[float, dict]) -> None:
+        self.events.put(event[1])
+
+    def drain(self) -> None:
+        while True:
+            try:
+                msg = self.events.get_nowait()
+            except queue.Empty:
+                return
+            key = self.keys.get(msg.get("key"))
+            if key is not None:  # another run's task (a shared cluster) is not ours to count
+                self._set(key, msg.get("done", 0), msg.get("label", ""))
+
+    def finished(self, key: str, value: Any) -> None:
+        self.drain()
+        if self.units.final is not None:
+            self._set(key, self.units.final(value), "")
+
+    def _set(self, key: str, done: int, label: str) -> None:
+        self.latest[key] = max(self.latest[key], int(done))
+        if label:
+            self.bar.set_postfix_str(label, refresh=False)
+        self.bar.update(sum(self.latest.values()) - self.bar.n)
+
+
 class Interrupted(KeyboardInterrupt):
     """Ctrl-C during a run: ``done`` of ``total`` results are in the cache (the rest were cancelled). A
     KeyboardInterrupt, so a caller that does not handle it still stops as on Ctrl-C."""
@@ -153,6 +222,15 @@ def dask_setup(worker: Any) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _sees_folder(probe: str, token: str) -> bool:
+    """On a worker: ``probe`` holds ``token`` and its folder is writable here."""
+    path = Path(probe)
+    try:
+        return path.read_text(encoding="utf-8") == token and os.access(path.parent, os.W_OK)
+    except OSError:
+        return False
+
+
 def _worker_build() -> str:
     from experiment import build_id as worker_build_id
 
@@ -166,6 +244,7 @@ class Engine:
         self.config = config
         self.cache = ResultCache(Path(config.cache_dir) if config.cache_dir else default_cache_dir())
         self.stats = RunStats()
+        self.start_seconds: float | None = None  # wall time the cluster took to start (or to reach)
         self._client: Any = None
         self._cluster: Any = None
 
@@ -185,11 +264,17 @@ class Engine:
             "worker thread" if n == 1 else "worker threads")
         return f"an embedded Dask LocalCluster of {n} {kind}"
 
-    def run(self, kind: str, jobs: Sequence[Job], desc: str | None = None, *, cache: bool = True) -> list[Any]:
+    def run(self, kind: str, jobs: Sequence[Job], desc: str | None = None, *, cache: bool = True,
+            units: Units | None = None, retries: int | None = None,
+            on_result: Callable[[str, Any], None] | None = None) -> list[Any]:
         """The results of ``jobs`` in order: from the cache, else computed on the cluster (and cached).
 
         ``cache=False``: every job runs and nothing is stored — for tasks whose work is a side effect
-        (e.g. a session writing its trial files); on Ctrl-C what they wrote is what is kept."""
+        (e.g. a session writing its trial files); on Ctrl-C what they wrote is what is kept. ``units``: the
+        bar counts what the tasks report with :func:`report_units` instead of tasks. ``retries``: extra tries
+        of a task that raised (default the config's; a worker that dies is another matter: its task is
+        always given to another worker). ``on_result(key, result)`` is called here as each computed result
+        arrives."""
         results: dict[str, Any] = {}
         todo: dict[str, Job] = {}
         for job in jobs:
@@ -202,30 +287,49 @@ class Engine:
                 results[job.key] = hit
         cached = len(results)
         if todo:
-            self._compute(kind, todo, results, desc or kind, total=cached + len(todo), cache=cache)
+            tries = self.config.retries if retries is None else retries
+            self._compute(kind, todo, results, desc or kind, total=cached + len(todo), cache=cache, units=units,
+                          retries=tries, on_result=on_result)
         self.stats.add(kind, cached, len(todo))
         return [results[job.key] for job in jobs]
 
+    def _bar(self, total: int, initial: int, desc: str, unit: str) -> tqdm:
+        return tqdm(total=total, initial=initial, desc=desc, unit=unit, file=sys.stderr,
+                    disable=None if self.config.progress is None else not self.config.progress, dynamic_ncols=True)
+
     def _compute(self, kind: str, todo: dict[str, Job], results: dict[str, Any], desc: str, total: int,
-                 cache: bool) -> None:
+                 cache: bool, units: Units | None, retries: int,
+                 on_result: Callable[[str, Any], None] | None = None) -> None:
         from distributed import as_completed
 
         client = self.client()
         run_id = "" if cache else f"-{uuid.uuid4().hex}"  # uncached: never mistaken for an earlier run's result
-        futures = {client.submit(job.fn, *job.args, key=f"{kind}-{key}{run_id}", pure=False,
-                                 retries=self.config.retries): key for key, job in todo.items()}
-        bar = tqdm(total=total, initial=total - len(todo), desc=desc, unit="task", file=sys.stderr,
-                   disable=None if self.config.progress is None else not self.config.progress, dynamic_ncols=True)
+        dask_keys = {f"{kind}-{key}{run_id}": key for key in todo}
+        counter = None
+        if units is None:
+            bar = self._bar(total, total - len(todo), desc, "task")
+        else:
+            bar = self._bar(units.total, sum(units.start.values()), desc, units.unit)
+            counter = _UnitBar(units, dask_keys, bar)
+            client.subscribe_topic(UNITS_TOPIC, counter.handler)  # before the tasks: no event is missed
+        futures = {client.submit(job.fn, *job.args, key=dk, pure=False, retries=retries): dask_keys[dk]
+                   for dk, job in ((dk, todo[k]) for dk, k in dask_keys.items())}
         pending = set(futures)
+        stream = as_completed(futures, with_results=True)
         try:
-            for future, value in as_completed(futures, with_results=True):
+            for future, value in _results(stream, counter):
                 key = futures[future]
                 pending.discard(future)
                 if cache:
                     self.cache.put(kind, key, value)
                 results[key] = value
-                bar.set_postfix_str(todo[key].label, refresh=False)
-                bar.update()
+                if counter is None:
+                    bar.set_postfix_str(todo[key].label, refresh=False)
+                    bar.update()
+                else:
+                    counter.finished(key, value)
+                if on_result is not None:
+                    on_result(key, value)
         except KeyboardInterrupt:
             client.cancel(list(pending))
             if cache:  # whatever the moment of Ctrl-C, what is on disk is done
@@ -237,13 +341,40 @@ class Engine:
             client.cancel(list(pending))
             raise
         finally:
+            if counter is not None:
+                with contextlib.suppress(Exception):  # clean-up must not hide the error being raised
+                    client.unsubscribe_topic(UNITS_TOPIC)
             bar.close()
 
     def client(self) -> Any:
         """The Dask client (started on first use)."""
         if self._client is None:
+            t0 = time.perf_counter()
             self._client = self._connect()
+            self.start_seconds = time.perf_counter() - t0
         return self._client
+
+    def check_shared_folder(self, folder: Path) -> None:
+        """On an existing cluster, refuse (one message) when a worker cannot write into ``folder`` — tasks that
+        write there (the demo's sessions) need the same folder on every worker, a shared file system. A probe
+        file is written here and looked for by every worker connected now. The embedded cluster is this
+        machine: nothing to check."""
+        if not self.config.scheduler:
+            return
+        client = self.client()
+        folder = Path(folder).resolve()
+        token = uuid.uuid4().hex
+        probe = folder / f".navstudy-probe-{token}"
+        probe.write_text(token, encoding="utf-8")
+        try:
+            seen = client.run(_sees_folder, str(probe), token)
+        finally:
+            probe.unlink(missing_ok=True)
+        blind = sorted(w for w, ok in seen.items() if not ok)
+        if blind:
+            raise UserError(f"--scheduler {self.config.scheduler}: the workers {', '.join(blind)} cannot write into "
+                            f"{folder}; the data folder must be on a file system every worker sees at the same "
+                            "path (or run without --scheduler)")
 
     def _connect(self) -> Any:
         from distributed import Client, LocalCluster
@@ -299,6 +430,26 @@ class Engine:
         if self._cluster is not None:
             self._cluster.close()
             self._cluster = None
+
+
+def _results(stream: Any, counter: _UnitBar | None, poll: float = 0.05, grace: float = 1.0):
+    """``(future, result)`` as tasks finish; with a unit counter, its events are shown while waiting (and for
+    up to ``grace`` seconds after the last task, for events still on their way)."""
+    if counter is None:
+        yield from stream
+        return
+    while True:
+        counter.drain()
+        if stream.has_ready():
+            yield next(stream)
+        elif stream.is_empty():
+            break
+        else:
+            time.sleep(poll)
+    end = time.monotonic() + grace
+    while counter.bar.n < counter.units.total and time.monotonic() < end:
+        time.sleep(poll)
+        counter.drain()
 
 
 def chunks(n: int, size: int) -> list[tuple[int, int]]:
