@@ -44,7 +44,7 @@ from experiment.live import LiveLoop
 from experiment.log import format as lf
 from experiment.log import metrics
 from experiment.log.writer import TrialWriter
-from experiment.operators.model import Observation
+from experiment.operators.model import Observation, shown_task
 from experiment.protocol import Protocol
 from experiment.world.configure import controller_config, plant_config
 from experiment.world.plant import advance, initial_state
@@ -260,6 +260,8 @@ class _Loop:
         self.state = initial_state(self.ctrl, self.plant)
         self.scen = make_state(protocol)
         self.rates = _Rates.of(protocol, self.dt)
+        self.time_limit = float(protocol.time_limit)
+        self._display, self._shown_task = None, shown_task(None)  # the last display and its observed part
         # the outputs before the first step (dt = 0: nothing moves) give the first observation
         _, out0 = self.ctrl.step(self.state.ctrl, self.state.ekf.q, self.state.ekf.P, np.zeros(2), 0.0, condition)
         self.usr = out0.usr
@@ -286,10 +288,17 @@ class _Loop:
                                                          self.arrow, True))
 
     def observe(self) -> Observation:
-        """What the participant sees now (and the station's pages, when there is one)."""
+        """What the participant sees now (and the station's pages, when there is one): as
+        :meth:`Observation.build` makes it, the display's part taken again only when the display changed."""
         s = self.state
-        obs = Observation.build(s.t, self.dt, s.ekf.q.copy(), self.usr, self.ctrl.path_samples(s.ctrl),
-                                self.scen.display(), self.arrow, self.force, time_left=self.protocol.time_limit - s.t)
+        display = self.scen.display()
+        if display is not self._display:
+            self._display, self._shown_task = display, shown_task(display)
+        next_switch, tiles, visited, on = self._shown_task
+        t = float(s.t)
+        obs = Observation(t, self.dt, s.ekf.q.copy(), np.asarray(self.usr, dtype=float),
+                          np.asarray(self.ctrl.path_samples(s.ctrl), dtype=float), next_switch, tiles, visited,
+                          self.arrow, self.force, on, self.time_limit - t)
         if self.station is not None:
             lam = self.tally.lam[self.k - 1] if self.k else self.tally.lam_start
             self.station.publish(obs, true_pose=s.q_true, lambda_min=lam,
@@ -317,7 +326,7 @@ class _Loop:
             self.device.render_force(self.force)
         if self.live is not None:
             self.live.after_step()
-        events = self.scen.step(s.t, true_prev[:2], s.q_true[:2], est_prev[:2], s.ekf.q[:2])
+        events = self.scen.step(s.t, true_prev, s.q_true, est_prev, s.ekf.q)  # (x, y, θ): the rules use x, y
         self.tally.add(self.k, s, u_h)
         return events
 

@@ -75,7 +75,7 @@ from experiment.operators.experience import Experience, ExperienceRecorder
 from experiment.operators.strategies import ahead_fraction, best_shift, nearest_drag, shift_grid
 from experiment.protocol import lookup_scenario
 
-__all__ = ["Command", "Observation", "OperatorParams", "SimulatedOperator"]
+__all__ = ["Command", "Observation", "OperatorParams", "SimulatedOperator", "shown_task"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,15 +118,7 @@ class Observation:
         time_left: float | None = None,
     ) -> Observation:
         """An observation from a scenario ``display()`` (``PowerGridDisplay`` or ``MonitoringDisplay``)."""
-        next_switch = tiles = visited = on = None
-        if display is not None:
-            if hasattr(display, "next_position"):
-                next_switch = display.next_position
-                on = getattr(display, "activated", None)
-            elif hasattr(display, "tile_centres"):
-                tiles, visited = display.tile_centres, display.visited
-            else:
-                raise TypeError(f"not a scenario display: {type(display).__name__}")
+        next_switch, tiles, visited, on = shown_task(display)
         return cls(
             float(t),
             float(dt),
@@ -141,6 +133,18 @@ class Observation:
             on,
             None if time_left is None else float(time_left),
         )
+
+
+def shown_task(display: object | None) -> tuple[np.ndarray | None, ...]:
+    """The task part of an :class:`Observation` from a scenario ``display()``: ``(next_switch, tile_centres,
+    tiles_visited, switches_on)``, None where the scenario has none (all None without a display)."""
+    if display is None:
+        return None, None, None, None
+    if hasattr(display, "next_position"):
+        return display.next_position, None, None, getattr(display, "activated", None)
+    if hasattr(display, "tile_centres"):
+        return None, display.tile_centres, display.visited, None
+    raise TypeError(f"not a scenario display: {type(display).__name__}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -252,10 +256,11 @@ class SimulatedOperator:
         self._ou = [0.0, 0.0]
         self._ou_a = 0.0
         self._ou_b = 0.0
-        self._normals = np.empty(0)
+        self._normals: list[float] = []
         self._ni = 0
-        self._unif = np.empty(0)
+        self._unif: list[float] = []
         self._ui = 0
+        self._counted: tuple[tuple[np.ndarray, int], ...] = ()  # the last shown arrays' counts (_shown_count)
         self._attending: bool | None = None
         self._ended = False
         self._offset = [0.0, 0.0]  # δ: guidance-caused motion let stand
@@ -310,27 +315,38 @@ class SimulatedOperator:
         self._attending = self._uniform() < p.attention
 
     def _normal(self) -> float:
-        if self._ni >= self._normals.size:
-            self._normals = self.rng.standard_normal(_BLOCK)
+        if self._ni >= len(self._normals):
+            self._normals = self.rng.standard_normal(_BLOCK).tolist()
             self._ni = 0
         x = self._normals[self._ni]
         self._ni += 1
-        return float(x)
+        return x
 
     def _uniform(self) -> float:
-        if self._ui >= self._unif.size:
-            self._unif = self.rng.random(_BLOCK)
+        if self._ui >= len(self._unif):
+            self._unif = self.rng.random(_BLOCK).tolist()
             self._ui = 0
         x = self._unif[self._ui]
         self._ui += 1
-        return float(x)
+        return x
+
+    def _shown_count(self, shown: np.ndarray) -> int:
+        """How many of ``shown`` (tiles shown visited, switches shown on) are True. An observation's arrays
+        never change (:class:`Observation`) and a display is shared by the steps it does not change in, so
+        the counts of the last two arrays seen (the current and the delayed observation's) are kept."""
+        for arr, n in self._counted:
+            if arr is shown:
+                return n
+        n = int(np.count_nonzero(shown))
+        self._counted = ((shown, n), *self._counted[:1])
+        return n
 
     def _see_progress(self, obs: Observation) -> None:
         """The task's progress as the screen shows it now (for the experience)."""
         if obs.tiles_visited is not None:
-            self._rec.progress(int(np.count_nonzero(obs.tiles_visited)), int(obs.tiles_visited.shape[0]))
+            self._rec.progress(self._shown_count(obs.tiles_visited), int(obs.tiles_visited.shape[0]))
         elif obs.switches_on is not None:
-            self._rec.progress(int(np.count_nonzero(obs.switches_on)), int(obs.switches_on.shape[0]))
+            self._rec.progress(self._shown_count(obs.switches_on), int(obs.switches_on.shape[0]))
         elif self.scenario == "power_grid":
             sw = obs.next_switch
             key = None if sw is None else (float(sw[0]), float(sw[1]))
@@ -498,7 +514,7 @@ class SimulatedOperator:
         if visited is None or od.tile_centres is None:
             return None
         td = od.t
-        nvis = int(np.count_nonzero(visited))
+        nvis = self._shown_count(visited)
         if nvis > self._nvis:
             self._nvis = nvis
             self._t_progress = td
