@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 from powerkit import navstudy, short_study, thread_engine
 
+from analysis.report.power_results import power_file, read_power
 from experiment.app import power_commands
 from experiment.app.cli import main
 
@@ -28,6 +29,7 @@ def test_simulate_writes_the_table_the_files_and_reuses_the_pool(tmp_path: Path,
     assert "N=3" in cap.out and "N for 0.8" in cap.out
     assert "power_grid / lambda_min_info_mean: rm-ANOVA" in cap.out
     doc = json.loads((out / "power.json").read_text())
+    assert read_power(out) == doc  # what the report reads: valid against power.schema.json
     assert doc["kind"] == "simulation" and doc["sizes"] == [3, 4] and doc["source"]["band"] == "beta"
     anova = [e for e in doc["effects"] if e["test"] == "anova"]
     assert {(e["scenario"], e["metric"]) for e in anova} >= {("power_grid", "lambda_min_info_mean"),
@@ -55,6 +57,7 @@ def test_power_from_a_pilot_data_folder(tmp_path: Path, capsys):
     out = capsys.readouterr().out
     assert "SIMULATED PARTICIPANTS" in out and "N for 0.9" in out
     doc = json.loads((data / "power" / "power.json").read_text())
+    assert read_power(power_file(data)) == doc
     assert doc["kind"] == "pilot" and doc["source"]["n_participants"] == 3 and doc["target"] == 0.9
     lam = next(e for e in doc["effects"] if (e["scenario"], e["metric"], e["test"]) ==
                ("power_grid", "lambda_min_info_mean", "anova"))
