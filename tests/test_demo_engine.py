@@ -136,10 +136,59 @@ def test_an_existing_cluster_whose_workers_cannot_see_the_folder_is_refused(tmp_
 
     import experiment.app.engine as engine_module
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        with Engine(EngineConfig(scheduler=cluster.scheduler_address, cache_dir=tmp_path)) as engine:
-            engine.check_shared_folder(tmp_path)  # the same machine: seen
-            assert not list(tmp_path.glob(".navstudy-probe-*"))  # the probe is removed
-            monkeypatch.setattr(engine_module, "_sees_folder", lambda probe, token: False)
-            with pytest.raises(UserError, match="cannot write into .* every worker sees at the same path"):
-                engine.check_shared_folder(tmp_path)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Engine(EngineConfig(scheduler=cluster.scheduler_address, cache_dir=tmp_path)) as engine:
+        engine.check_shared_folder(tmp_path)  # the same machine: seen
+        assert not list(tmp_path.glob(".navstudy-probe-*"))  # the probe is removed
+        monkeypatch.setattr(engine_module, "_sees_folder", lambda probe, token: False)
+        with pytest.raises(UserError, match="cannot write into .* every worker sees at the same path"):
+            engine.check_shared_folder(tmp_path)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def scheduler(tmp_path: Path):
+    """A separately started ``dask scheduler`` and one ``dask worker`` on 127.0.0.1 (the venv's ``dask``)."""
+    import shutil
+
+    exe = Path(sys.executable).with_name("dask")
+    dask = str(exe) if exe.exists() else (shutil.which("dask") or pytest.skip("no `dask` command"))
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    with open(tmp_path / "dask.log", "w") as log:
+        procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
+                                   "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)]
+        procs.append(subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+                                       "--no-dashboard", "--no-nanny"], cwd=tmp_path, stdout=subprocess.DEVNULL,
+                                      stderr=log, start_new_session=True))
+    try:
+        yield address
+    finally:
+        for p in reversed(procs):  # only the processes this fixture started
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+
+
+@pytest.mark.slow
+def test_a_demo_on_an_existing_cluster(tmp_path: Path, scheduler):
+    from experiment import build_id
+
+    build_id.cache_clear()  # this test process may be older than the worker and the checkout's last edit
+    out = tmp_path / "demo"
+    r = subprocess.run(_navstudy("demo", "--quick", "--participants", "1", "--out", str(out), "--scheduler", scheduler),
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr + (tmp_path / "dask.log").read_text()[-2000:]
+    assert f"on the Dask cluster at {scheduler}" in r.stderr
+    reg = Registry(out)
+    assert len([a for a in reg.attempts() if a.status == "complete"]) == 8 and len(reg.questionnaires()) == 1
