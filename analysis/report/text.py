@@ -12,7 +12,7 @@ import pandas as pd
 from analysis.report import figures
 from analysis.report.measures import ALPHA, SECONDARY, SIMULATED_NOTICE, SUBJECT, WITHIN, metric_title, scenario_title
 from analysis.report.paper import Comparison, compare
-from analysis.report.power_results import need_text, observed_text, summary_entries, summary_sizes, test_label
+from analysis.report.power_results import need_text, observed_text, summary_entries, summary_sizes
 from analysis.report.results import Headline, MetricResult, Study, StudyResults
 from analysis.report.study_figures import RepresentativeFigure, StudyFigures
 from analysis.report.trial_table import condition_order
@@ -441,7 +441,8 @@ def power_text(doc: dict, path: str, saved: figures.Saved | None, n_participants
     by_scenario: dict[str, list[tuple[list[str], bool]]] = {}
     for entry in summary_entries(doc):
         e = entry.effect
-        name = f"{e.get('metric_title') or metric_title(e['metric'])}: {test_label(e)}"
+        test = {"anova": "rm-ANOVA", "friedman": "Friedman"}.get(e["test"], f"t-test {e['a']} vs {e['b']}")
+        name = f"{e.get('metric_title') or metric_title(e['metric'])}: {test}"
         if entry.error is not None:
             cells = [name, *["—"] * len(sizes), "—", f"not computed: {entry.error}"]
         else:
