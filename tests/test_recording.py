@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from experiment.log import format as lf
 from experiment.log.format import partial_path
@@ -143,7 +145,9 @@ def test_mcap_records_follow_the_conventions(good_file):
         reader = make_reader(f)
         summary = reader.get_summary()
         header = reader.get_header()
-        assert header.library.startswith("navstudy/")
+        assert header.library.startswith("foxglove-sdk-python/")  # the writer; navstudy's version is in the metadata
+        assert header.profile == lf.MCAP_PROFILE
+        assert dict(next(iter(reader.iter_metadata())).metadata)["software_version"] == "0.1.0"
         for schema in summary.schemas.values():
             assert schema.encoding == "jsonschema"
             if schema.name.startswith("foxglove."):
@@ -154,13 +158,34 @@ def test_mcap_records_follow_the_conventions(good_file):
         seq: dict[int, int] = {}
         for _s, ch, msg in reader.iter_messages(log_time_order=False):
             assert msg.publish_time == msg.log_time
-            assert msg.sequence == seq.get(ch.id, 0)
+            assert msg.sequence == seq.get(ch.id, 1)  # the SDK numbers each channel's messages 1, 2, 3, ...
             seq[ch.id] = msg.sequence + 1
         # chunk boundaries: every chunk spans less than the flush interval of simulated time
         assert len(summary.chunk_indexes) >= 5
         for ci in summary.chunk_indexes:
             assert ci.message_end_time - ci.message_start_time < 1_000_000_000
             assert ci.compression == "zstd"
+
+
+def test_the_mcap_library_reads_it_with_every_crc_checked(good_file):
+    """The mcap library's own readers, indexed and streaming, with CRC checks: every message, in order."""
+    path, written = good_file
+    n = sum(len(v) for v in written.values())
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == n
+        assert all(ci.message_index_length > 0 for ci in summary.chunk_indexes)  # message indexes after each chunk
+        got = [(ch.topic, msg.log_time, lf.decode(msg.data)) for _s, ch, msg in reader.iter_messages()]
+    assert len(got) == n
+    for topic, msgs in written.items():
+        assert [(t, p) for tp, t, p in got if tp == topic] == msgs
+    with open(path, "rb") as f:
+        records = list(StreamReader(f, validate_crcs=True, emit_chunks=True).records)
+    chunks = [r for r in records if isinstance(r, Chunk)]
+    assert len(chunks) == len(summary.chunk_indexes) and all(c.uncompressed_crc != 0 for c in chunks)
+    for c in chunks:  # each chunk's records pass its CRC
+        assert list(breakup_chunk(c, validate_crc=True))
 
 
 def test_bad_writes_are_refused(tmp_path):

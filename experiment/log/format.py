@@ -42,9 +42,12 @@ the static scene entities (markers, tiles) at 1 Hz and the moving ones at 2 Hz i
 be sent alone between full updates; the full scene is repeated (rather than sent once) because a
 viewer that seeks may show only the latest message of a topic.
 
-Determinism: ``encode`` writes a payload dict as
-``json.dumps(obj, separators=(",", ":"), sort_keys=False, allow_nan=False)``: the same dict (same
-key order, same values) gives the same bytes, and floats round-trip exactly (``repr``). NaN and
+Determinism: ``encode`` writes a payload dict as compact JSON with ``orjson`` (keys in insertion order):
+the same dict (same key order, same values) gives the same bytes, and floats round-trip exactly (the
+shortest text that reads back as the same float64). What orjson does not write exactly as the standard
+library's ``json.dumps(obj, separators=(",", ":"), allow_nan=False)`` would decode — NaN and infinity (orjson
+writes ``null``), integers beyond 64 bits, keys that are not strings, float subclasses, strings with lone
+surrogates — is written by ``json.dumps`` instead, so it decodes to the same values as before, and NaN and
 infinity are refused. The payload builders here produce keys in a fixed order.
 """
 
@@ -61,6 +64,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import orjson
 from jsonschema import Draft202012Validator, ValidationError, validators
 from jsonschema.validators import validator_for
@@ -488,14 +492,34 @@ def _to_json_native(o: Any) -> Any:
     raise TypeError(f"{type(o).__name__} is not JSON serialisable")
 
 
-def encode(payload: Mapping[str, Any]) -> bytes:
-    """Deterministic JSON bytes of a payload (same dict -> same bytes; floats exact; no NaN/inf).
+_ORJSON_OPTIONS = orjson.OPT_PASSTHROUGH_DATACLASS | orjson.OPT_PASSTHROUGH_DATETIME
+"""Dataclasses and datetimes go to ``_to_json_native`` (and so are refused), as with ``json.dumps``. numpy is
+not serialised natively (``OPT_SERIALIZE_NUMPY`` would write a float32 as its own shortest text, not as the
+float64 ``.tolist()`` gives)."""
 
-    numpy arrays/scalars are converted with ``.tolist()``; tuples become lists.
-    """
+
+def _encode_stdlib(payload: Any) -> bytes:
     return json.dumps(payload, separators=(",", ":"), sort_keys=False, allow_nan=False, default=_to_json_native).encode(
         "utf-8"
     )
+
+
+def encode(payload: Mapping[str, Any]) -> bytes:
+    """Deterministic JSON bytes of a payload (same dict -> same bytes; floats exact; no NaN/inf).
+
+    numpy arrays/scalars are converted with ``.tolist()``; tuples become lists. ``orjson`` writes it; a
+    payload orjson refuses (ints beyond 64 bits, non-string keys, float subclasses, lone surrogates ...) or
+    writes with a ``null`` in it (NaN and infinity become ``null`` in orjson) is written by ``json.dumps``
+    instead, which keeps its values and refuses NaN and infinity (``ValueError``) and what JSON cannot hold
+    (``TypeError``). A payload's ``None`` is written ``null`` either way.
+    """
+    try:
+        data = orjson.dumps(payload, default=_to_json_native, option=_ORJSON_OPTIONS)
+    except TypeError:  # orjson.JSONEncodeError
+        return _encode_stdlib(payload)
+    if b"null" in data:
+        return _encode_stdlib(payload)
+    return data
 
 
 def decode(data: bytes) -> Any:
@@ -581,11 +605,12 @@ def color(r: float, g: float, b: float, a: float = 1.0) -> dict:
 
 
 def _scene_pose(x: float, y: float, z: float, theta: float) -> dict:
-    q = yaw_quaternion(theta) if theta else {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
-    return {
-        "position": {"x": _r(x), "y": _r(y), "z": _r(z)},
-        "orientation": {k: round(v, 6) for k, v in q.items()},
-    }
+    if theta:  # yaw_quaternion(theta), its components rounded to 1e-6
+        half = 0.5 * float(theta)
+        orientation = {"x": 0.0, "y": 0.0, "z": round(math.sin(half), 6), "w": round(math.cos(half), 6)}
+    else:
+        orientation = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+    return {"position": {"x": _r(x), "y": _r(y), "z": _r(z)}, "orientation": orientation}
 
 
 def cube(
@@ -636,7 +661,8 @@ def line(
     z: float = 0.0,
 ) -> dict:
     """A ``foxglove.LinePrimitive`` through planar points [(x, y), ...]: a strip, or a loop if closed."""
-    pts = [{"x": _r(p[0]), "y": _r(p[1]), "z": _r(z)} for p in points]
+    zr = _r(z)
+    pts = [{"x": round(x, SCENE_DECIMALS), "y": round(y, SCENE_DECIMALS), "z": zr} for x, y in _xy_list(points)]
     return {
         "type": LINE_LOOP if closed else LINE_STRIP,
         "pose": _scene_pose(0.0, 0.0, 0.0, 0.0),
@@ -740,12 +766,24 @@ def scene_deletion(t_ns: int, entity_id: str | None = None) -> dict:
 
 
 def _floats(v: Iterable[float]) -> list[float]:
+    """``[float(a) for a in v]``; a 1-D float64 ndarray by ``tolist()`` (the same floats, a few times faster)."""
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.ndim == 1:
+        return v.tolist()
     return [float(a) for a in v]
+
+
+def _xy_list(points: Iterable[Sequence[float]]) -> list[list[float]]:
+    """``[[float(p[0]), float(p[1])] for p in points]``; an (n, 2) float64 ndarray by ``tolist()``."""
+    if type(points) is np.ndarray and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 2:
+        return points.tolist()
+    return [[float(p[0]), float(p[1])] for p in points]
 
 
 def covariance(P: Any, lambda_min_info: float) -> dict:
     """``navstudy.Covariance`` from a 3x3 (or flat 9) covariance, row-major."""
-    if hasattr(P, "reshape"):
+    if type(P) is np.ndarray and P.dtype == np.float64:
+        flat = P.reshape(-1).tolist()
+    elif hasattr(P, "reshape"):
         flat = [float(a) for a in P.reshape(-1)]
     elif len(P) and isinstance(P[0], Sequence):
         flat = [float(a) for row in P for a in row]
@@ -787,8 +825,8 @@ def controller_state(
 
 def path(control_points: Iterable[Sequence[float]], samples: Iterable[Sequence[float]]) -> dict:
     return {
-        "control_points": [[float(p[0]), float(p[1])] for p in control_points],
-        "samples": [[float(p[0]), float(p[1])] for p in samples],
+        "control_points": _xy_list(control_points),
+        "samples": _xy_list(samples),
     }
 
 

@@ -7,17 +7,22 @@
 * if the ``with`` block raises, the file is finished (a ``foxglove.Log`` FATAL line naming the exception,
   summary, footer) but stays ``.partial``, so it is readable and visibly unfinished;
 * channels and schemas are registered lazily from ``format.CHANNELS`` on a topic's first use;
-* ``publish_time`` = ``log_time`` (simulated ns from trial start); per-channel sequence numbers 0, 1, 2,
-  ...; ``log_time`` may not go backwards;
+* ``publish_time`` = ``log_time`` (simulated ns from trial start); ``log_time`` may not go backwards;
+* the MCAP records are written by the Foxglove SDK's writer (``foxglove.open_mcap`` on the open
+  ``.partial`` file, a ``foxglove.Context`` of its own per file, one ``foxglove.Channel`` per topic), whose
+  per-message cost is a fraction of the pure-Python ``mcap`` writer's; sequence numbers are the SDK's
+  (1, 2, 3, ... per channel) and the header's ``library`` is the SDK's (the navstudy version is in the
+  ``navstudy.trial`` metadata);
 * chunks (zstd by default) carry the CRC of their uncompressed records, which every read checks
-  (:mod:`experiment.log.reader`); they are closed and pushed to disk on demand: ``flush()`` finishes the
-  chunk in progress with the mcap writer's public ``Writer.flush()`` (mcap >= 1.5: "finishes the chunk in
-  progress, if any, writes everything buffered so far to the output stream, and flushes the stream"),
-  then ``os.fsync``s the file. It runs automatically before the first message whose ``log_time`` is >=
-  ``flush_interval_ns`` (default 1 s of simulated time) after the previous flush, so all messages of one
-  control step share a chunk, a chunk spans less than ``flush_interval_ns``, and a killed writer loses
-  less than that. Call ``event_flush()`` after task events. A reader sees nothing of a chunk that is not
-  closed: this is what makes a crash lose at most the last second.
+  (:mod:`experiment.log.reader`); a chunk is built in memory and written whole (``disable_seeking``), so a
+  killed writer leaves whole chunks and at most one cut-off record at the end. Chunks are closed and pushed
+  to disk on demand: ``flush()`` finishes the chunk in progress with the SDK's ``MCAPWriter.flush()``
+  ("finishes the current chunk (if any) and flushes the underlying writer"), then ``os.fsync``s the file.
+  It runs automatically before the first message whose ``log_time`` is >= ``flush_interval_ns``
+  (default 1 s of simulated time) after the previous flush, so all messages of one control step share a
+  chunk, a chunk spans less than ``flush_interval_ns``, and a killed writer loses less than that. Call
+  ``event_flush()`` after task events. A reader sees nothing of a chunk that is not closed: this is what
+  makes a crash lose at most the last second.
 
 Chunk boundaries depend only on simulated time, the messages and the calls to ``event_flush()``, so the
 file is byte-reproducible (wall-clock metadata aside).
@@ -30,14 +35,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from mcap.writer import CompressionType, Writer
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
-from experiment import __version__
 from experiment.log import format as lf
 
 __all__ = ["EXISTS_MESSAGE", "PARTIAL_EXISTS_MESSAGE", "TrialWriter"]
 
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+_COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
 
 EXISTS_MESSAGE = "{path} already exists: a trial file is never overwritten; re-run with a new attempt number"
 PARTIAL_EXISTS_MESSAGE = (
@@ -103,14 +108,17 @@ class TrialWriter:
         except FileExistsError:
             raise FileExistsError(PARTIAL_EXISTS_MESSAGE.format(path=self.partial_path)) from None
 
-        self._writer = Writer(
-            self._file,
-            chunk_size=chunk_size,
+        options = MCAPWriteOptions(
             compression=_COMPRESSION[compression],
+            profile=lf.MCAP_PROFILE,
+            chunk_size=chunk_size,
+            disable_seeking=True,  # chunks built in memory, written whole
+            calculate_data_section_crc=False,  # chunks have their own CRC; this one only a full scan could check
+            compression_threads=0,  # compress in this thread: deterministic bytes, no thread per file
         )
-        self._schema_ids: dict[str, int] = {}
-        self._channel_ids: dict[str, int] = {}
-        self._sequence: dict[str, int] = {}
+        self._context = foxglove.Context()  # this file's own: no other sink sees its channels
+        self._schemas: dict[str, foxglove.Schema] = {}
+        self._channels: dict[str, foxglove.Channel] = {}
         self._last_flush_ns: int | None = None
         self._last_log_time_ns: int | None = None
         self._unflushed = 0
@@ -119,9 +127,14 @@ class TrialWriter:
         self.closed = False
         self.finished_path: Path | None = None
 
-        self._writer.start(profile=lf.MCAP_PROFILE, library=f"navstudy/{__version__}")
-        self._writer.add_metadata(lf.METADATA_NAME, self.metadata)
-        self._sync()
+        try:
+            self._writer = foxglove.open_mcap(self._file, context=self._context, writer_options=options)
+            self._writer.write_metadata(lf.METADATA_NAME, self.metadata)
+            self._writer.flush()
+            self._sync()
+        except BaseException:
+            self._file.close()
+            raise
 
     # -- context manager ---------------------------------------------------------------------------
 
@@ -136,25 +149,25 @@ class TrialWriter:
 
     # -- writing -----------------------------------------------------------------------------------
 
-    def _channel(self, topic: str) -> int:
-        cid = self._channel_ids.get(topic)
-        if cid is not None:
-            return cid
+    def _channel(self, topic: str) -> foxglove.Channel:
+        channel = self._channels.get(topic)
+        if channel is not None:
+            return channel
         if topic not in self._channels_table:
             raise ValueError(f"unknown topic {topic!r}; the trial log has: {', '.join(self._channels_table)}")
         schema_name, schema = self._channels_table[topic]
-        sid = self._schema_ids.get(schema_name)
-        if sid is None:
+        sdk_schema = self._schemas.get(schema_name)
+        if sdk_schema is None:
             try:
                 data = lf.schema_bytes(schema_name)
             except KeyError:
                 data = lf.encode(schema)
-            sid = self._writer.register_schema(schema_name, lf.SCHEMA_ENCODING, data)
-            self._schema_ids[schema_name] = sid
-        cid = self._writer.register_channel(topic, lf.MESSAGE_ENCODING, sid)
-        self._channel_ids[topic] = cid
-        self._sequence[topic] = 0
-        return cid
+            sdk_schema = foxglove.Schema(name=schema_name, encoding=lf.SCHEMA_ENCODING, data=data)
+            self._schemas[schema_name] = sdk_schema
+        channel = foxglove.Channel(topic, schema=sdk_schema, message_encoding=lf.MESSAGE_ENCODING,
+                                   context=self._context)
+        self._channels[topic] = channel
+        return channel
 
     def write(self, topic: str, log_time_ns: int, payload: Mapping[str, Any]) -> None:
         """Log ``payload`` on ``topic`` at simulated time ``log_time_ns`` (publish_time = log_time)."""
@@ -174,14 +187,12 @@ class TrialWriter:
             data = lf.encode(payload)
         except (TypeError, ValueError) as e:
             raise ValueError(f"{topic} at t={t} ns: payload is not JSON-serialisable: {e}") from e
-        cid = self._channel(topic)
+        channel = self._channels.get(topic) or self._channel(topic)
         if self._last_flush_ns is None:
             self._last_flush_ns = t
         elif t - self._last_flush_ns >= self.flush_interval_ns:
             self.flush(at_ns=t)
-        seq = self._sequence[topic]
-        self._writer.add_message(cid, log_time=t, data=data, publish_time=t, sequence=seq)
-        self._sequence[topic] = seq + 1
+        channel.log(data, log_time=t)
         self._last_log_time_ns = t
         self._unflushed += 1
         self.messages_written += 1
@@ -195,7 +206,7 @@ class TrialWriter:
         if self.closed:
             return
         if self._unflushed:
-            self._writer.flush()  # mcap >= 1.5: finish the open chunk, write it, flush the stream
+            self._writer.flush()  # finish the open chunk, write it, flush the stream
             self._sync()
             self.flushes += 1
             self._unflushed = 0
@@ -219,7 +230,7 @@ class TrialWriter:
 
     def _finish(self) -> None:
         try:
-            self._writer.finish()
+            self._writer.close()  # summary and footer
             self._sync()
         finally:
             self._file.close()
@@ -250,10 +261,7 @@ class TrialWriter:
             t = self._last_log_time_ns or 0
             if lf.TOPIC_EVENTS in self._channels_table:
                 msg = lf.log_message(t, "FATAL", f"trial aborted: {reason}", "navstudy.recording")
-                cid = self._channel(lf.TOPIC_EVENTS)
-                seq = self._sequence[lf.TOPIC_EVENTS]
-                self._writer.add_message(cid, log_time=t, data=lf.encode(msg), publish_time=t, sequence=seq)
-                self._sequence[lf.TOPIC_EVENTS] = seq + 1
+                self._channel(lf.TOPIC_EVENTS).log(lf.encode(msg), log_time=t)
         except Exception:  # best effort: finishing the file matters more
             pass
         try:
