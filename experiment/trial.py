@@ -116,32 +116,32 @@ def rendered_feedback(protocol: Protocol, condition: Condition, feedback: np.nda
 @dataclass
 class _Tally:
     """The per-step columns behind the outcome's metrics (computed by :mod:`experiment.log.metrics`, the
-    same functions that recompute them from the log)."""
+    same functions that recompute them from the log): λ_min(P⁻¹) in an array (the log and the station read
+    it per step), the true and estimated positions and u_h as rows (x, y, x̂, ŷ, u_x, u_y) until the end."""
 
     lam: np.ndarray
     lam_start: float = float("nan")  # λ_min(P⁻¹) of the prior: the outcome's value when no step was taken
-    true_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    est_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    u_h: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    rows: list = field(default_factory=list)
 
     @classmethod
     def for_steps(cls, n: int, lam_start: float) -> _Tally:
-        return cls(np.empty(n), lam_start, np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)))
+        return cls(np.empty(n), lam_start)
 
     def add(self, k: int, state, u_h: np.ndarray) -> None:
         quality = state.quality  # λ_min(P⁻¹) of the step's estimate, when the plant has computed it
         self.lam[k - 1] = quality.lambda_min_info if quality is not None else lambda_min_information(state.ekf.P)
-        self.true_xy[k - 1] = state.q_true[:2]
-        self.est_xy[k - 1] = state.ekf.q[:2]
-        self.u_h[k - 1] = u_h
+        q, e = state.q_true, state.ekf.q
+        self.rows.append((q[0], q[1], e[0], e[1], u_h[0], u_h[1]))
 
     def metrics(self, k: int, dt: float) -> dict:
         """The outcome's estimation and motion metrics over the first ``k`` steps."""
+        cols = np.array(self.rows[:k], dtype=float).reshape(-1, 6)
+        true_xy, est_xy, u_h = cols[:, 0:2], cols[:, 2:4], cols[:, 4:6]
         return {
             "lambda_min_info_mean": float(self.lam[:k].mean()) if k else self.lam_start,
-            "estimation_error_mean_m": metrics.mean_estimation_error(self.true_xy[:k], self.est_xy[:k]) if k else 0.0,
-            "path_length_m": metrics.path_length(self.true_xy[:k]),
-            "operator_effort": metrics.operator_effort(self.u_h[:k], np.full(k, dt)),
+            "estimation_error_mean_m": metrics.mean_estimation_error(true_xy, est_xy) if k else 0.0,
+            "path_length_m": metrics.path_length(true_xy),
+            "operator_effort": metrics.operator_effort(u_h, np.full(k, dt)),
         }
 
 

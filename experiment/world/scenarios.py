@@ -134,12 +134,13 @@ def _new_visits(x0: float, y0: float, x1: float, y1: float, pts: np.ndarray, rad
 
 
 @njit(cache=True)
-def _tile_visits(seg: np.ndarray, pts: np.ndarray, radius: float, visited: np.ndarray, idx: np.ndarray,
+def _tile_visits(rx0: float, ry0: float, rx1: float, ry1: float, ex0: float, ey0: float, ex1: float, ey1: float,
+                 pts: np.ndarray, radius: float, visited: np.ndarray, idx: np.ndarray,
                  tau: np.ndarray) -> tuple[int, int]:
-    """:func:`_new_visits` of the real (``seg[0]``) and the estimated robot's (``seg[1]``) step segment
-    (x0, y0, x1, y1) against their own visited tiles (``visited[0]``, ``[1]``); the rows of idx/tau."""
-    n_real = _new_visits(seg[0, 0], seg[0, 1], seg[0, 2], seg[0, 3], pts, radius, visited[0], idx[0], tau[0])
-    n_est = _new_visits(seg[1, 0], seg[1, 1], seg[1, 2], seg[1, 3], pts, radius, visited[1], idx[1], tau[1])
+    """:func:`_new_visits` of the real (r) and the estimated (e) robot's step segment against their own
+    visited tiles (``visited[0]``, ``[1]``), into the rows 0 and 1 of idx and tau."""
+    n_real = _new_visits(rx0, ry0, rx1, ry1, pts, radius, visited[0], idx[0], tau[0])
+    n_est = _new_visits(ex0, ey0, ex1, ey1, pts, radius, visited[1], idx[1], tau[1])
     return n_real, n_est
 
 
@@ -455,8 +456,9 @@ class MonitoringState:
                                               visited=_readonly(self.visited_estimated))
         return self._display
 
-    def _events(self, row: int, by: Actor, n: int, seg: np.ndarray, t0: float, t: float) -> list[TaskEvent]:
-        """The ``n`` new visits found for robot ``row`` (0 real, 1 estimated) on its segment ``seg[row]``."""
+    def _events(self, row: int, by: Actor, n: int, seg: tuple[float, ...], t0: float, t: float) -> list[TaskEvent]:
+        """The ``n`` new visits found for robot ``row`` (0 real, 1 estimated) on its segment ``seg``
+        (x0, y0, x1, y1)."""
         if n == 0:
             return []
         new, tau = self._hits[row, :n], self._taus[row, :n]
@@ -465,7 +467,7 @@ class MonitoringState:
         self._visited_rows[row][new] = True
         times = self.visit_time_real if row == 0 else self.visit_time_estimated
         times[new] = t0 + tau * (t - t0)
-        x0, y0, x1, y1 = (float(v) for v in seg[row])
+        x0, y0, x1, y1 = seg
         dx, dy = x1 - x0, y1 - y0
         return [TaskEvent("tile_visited", int(j), by, float(times[j]), x0 + float(tj) * dx, y0 + float(tj) * dy)
                 for j, tj in zip(new, tau, strict=True)]
@@ -484,12 +486,12 @@ class MonitoringState:
             return []
         t0 = t if self._t_last is None else self._t_last
         self._t_last = t
-        seg = np.array((_xy(true_prev) + _xy(true_now), _xy(est_prev) + _xy(est_now)))
-        n_real, n_est = _tile_visits(seg, self._centres, self.radius, self._visited, self._hits, self._taus)
-        events = self._events(0, "real", n_real, seg, t0, t)
+        real, est = _xy(true_prev) + _xy(true_now), _xy(est_prev) + _xy(est_now)
+        n_real, n_est = _tile_visits(*real, *est, self._centres, self.radius, self._visited, self._hits, self._taus)
+        events = self._events(0, "real", n_real, real, t0, t)
         if n_est:
             self._display = None
-            events += self._events(1, "estimated", n_est, seg, t0, t)
+            events += self._events(1, "estimated", n_est, est, t0, t)
         lim = self.time_limit
         if lim is not None and t >= lim and self.ended_by is None:
             self.ended_by = "time_limit"
