@@ -393,3 +393,42 @@ def test_monitoring_sweeps_the_stretch_ahead_over_unvisited_tiles():
         o.act(mon_obs(k, np.array([False, True]), robot_angle=0.0, tiles=tiles))
     assert o.covering == 0
     assert o.goal[1] < -0.5  # the nearest stretch sample moved onto the tile
+
+
+# ------------------------------------------------------------------------------------ #2 look: best_shift
+
+
+def _dense_best_shift(stretch, tiles, shifts, hit_radius, shift_cost):
+    """best_shift's definition computed in full: every shift × tile in reach × stretch sample."""
+    if stretch.shape[0] == 0 or tiles.shape[0] == 0:
+        return np.zeros(2), 0
+    reach = float(np.hypot(shifts[:, 0], shifts[:, 1]).max()) + hit_radius
+    d0 = tiles[:, None, :] - stretch[None, :, :]
+    near = (d0[..., 0] ** 2 + d0[..., 1] ** 2).min(axis=1) <= reach * reach
+    if not near.any():
+        return np.zeros(2), 0
+    rel = d0[near]
+    gx = rel[None, :, :, 0] - shifts[:, None, None, 0]
+    gy = rel[None, :, :, 1] - shifts[:, None, None, 1]
+    count = ((gx * gx + gy * gy).min(axis=2) <= hit_radius * hit_radius).sum(axis=1)
+    k = int(np.argmax(count - shift_cost * np.hypot(shifts[:, 0], shifts[:, 1])))
+    return (np.zeros(2), 0) if count[k] == 0 else (shifts[k].astype(float), int(count[k]))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_best_shift_equals_the_full_count_including_gaps_on_the_radius(seed):
+    from experiment.operators.strategies import best_shift, shift_grid
+
+    rng = np.random.default_rng(seed)
+    shifts = shift_grid(1.05, 0.15)
+    for case in range(40):
+        # samples and tiles on a 5 cm lattice: many gaps land on the 0.2 m hit radius (up to rounding)
+        w, k = int(rng.integers(0, 40)), int(rng.integers(0, 60))
+        stretch = 0.05 * rng.integers(-40, 40, (w, 2)) + (0.0 if case % 2 else rng.normal(0, 0.3, 2))
+        tiles = 0.05 * rng.integers(-60, 60, (k, 2)).astype(float)
+        for hit, cost in ((0.2, 1.5), (0.15, 0.0), (0.5, 10.0)):
+            got, want = best_shift(stretch, tiles, shifts, hit, cost), _dense_best_shift(stretch, tiles, shifts, hit,
+                                                                                          cost)
+            assert got[1] == want[1] and np.array_equal(got[0], want[0]), (case, hit, cost)
+    far = np.array([[50.0, 50.0]])  # no tile in reach: the zero shift, nothing covered
+    assert best_shift(UNIT_CIRCLE[:10], far, shifts, 0.2, 1.5)[1] == 0

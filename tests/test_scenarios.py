@@ -332,3 +332,60 @@ def test_explicit_tile_centres():
     assert m.n_tiles == 2
     ev = m.step(0.1, np.array([-0.1, 0.0]), np.array([1.1, 0.0]), FAR, FAR)
     assert [e.index for e in ev] == [0, 1]
+
+
+def _visits_by_definition(m: MonitoringState, p0, p1, visited):
+    """The tiles a step segment visits, by segment_point_distance over all tiles: (index, tau) in pass order."""
+    dist, tau = segment_point_distance(p0, p1, m.tile_centres)
+    new = np.flatnonzero((dist <= m.radius) & ~visited)
+    return [(int(j), float(tau[j])) for j in new[np.argsort(tau[new], kind="stable")]]
+
+
+def test_monitoring_steps_follow_the_segment_distance_rule_exactly():
+    rng = np.random.default_rng(3)
+    m = mon()
+    real, est = rng.uniform(-2.5, 2.5, 2), rng.uniform(-2.5, 2.5, 2)
+    t = 0.0
+    for k in range(400):
+        t_new = t + 0.05
+        real_new, est_new = real + rng.normal(0, 0.15, 2), est + rng.normal(0, 0.15, 2)
+        if k % 50 == 0:
+            real_new = real.copy()  # a zero-length segment now and then
+        expect = [("real", j, tau, real) for j, tau in _visits_by_definition(m, real, real_new, m.visited_real)]
+        expect += [("estimated", j, tau, est) for j, tau in _visits_by_definition(m, est, est_new, m.visited_estimated)]
+        # poses as the loop gives them (x, y, θ)
+        ev = m.step(t_new, np.r_[real, 0.3], np.r_[real_new, 0.4], np.r_[est, 0.1], np.r_[est_new, 0.2])
+        assert [(e.by, e.index) for e in ev] == [(by, j) for by, j, _, _ in expect]
+        for e, (_, _, tau, p0) in zip(ev, expect, strict=True):
+            p1 = real_new if e.by == "real" else est_new
+            t0 = t if k else t_new  # the first step has no previous time: its events are at its time
+            assert (e.t, e.x, e.y) == (t0 + tau * (t_new - t0), p0[0] + tau * (p1[0] - p0[0]),
+                                       p0[1] + tau * (p1[1] - p0[1]))
+        real, est, t = real_new, est_new, t_new
+    assert 0 < m.visited_real.sum() < 100 and 0 < m.visited_estimated.sum() < 100
+
+
+def test_positions_may_be_poses_tuples_or_lists():
+    a, b = mon(), mon()
+    c = a.tile_centres[12]
+    ev_a = a.step(1.0, np.r_[c - 0.1, 0.5], np.r_[c + 0.1, 0.5], FAR, FAR)
+    ev_b = b.step(1.0, tuple(c - 0.1), list(c + 0.1), (10.0, 10.0), [10.0, 10.0, 0.0])
+    assert ev_a == ev_b and [e.index for e in ev_a] == [12]
+    with pytest.raises(ValueError, match="at least"):
+        b.step(2.0, [1.0], [1.0, 2.0], FAR, FAR)
+
+
+def test_monitoring_display_is_a_snapshot_until_a_tile_is_shown_visited():
+    m = mon()
+    d0 = m.display()
+    assert m.display() is d0  # nothing changed: the same (read-only) display
+    c = m.tile_centres[7]
+    m.step(1.0, FAR, FAR, c - 0.1, c + 0.1)
+    d1 = m.display()
+    assert not d0.visited.any() and d1.visited[7] and d1.visited.sum() == 1
+    m.step(2.0, c - 0.1, c + 0.1, FAR, FAR)  # the real robot's visit is not shown
+    assert m.display() is d1
+    with pytest.raises(ValueError):
+        d1.visited[0] = True
+    m.reset()
+    assert not m.display().visited.any()

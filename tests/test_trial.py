@@ -204,3 +204,27 @@ def test_a_fault_before_the_first_step_keeps_a_marked_file_with_finite_metrics(t
     outcome = log.payloads(lf.TOPIC_OUTCOME)[-1]
     assert outcome["ended_by"] == "device_fault" and outcome["duration_s"] == 0.0
     assert np.isfinite(outcome["lambda_min_info_mean"]) and outcome["lambda_min_info_mean"] > 0
+
+
+@pytest.mark.parametrize("scale", [0.2, 0.999999999, 1.0, 1.000000001, 1.5, 40.0])
+def test_rendered_feedback_is_the_scaled_feedback_and_the_force_saturates_at_its_limit(scale):
+    from experiment.control.conditions import get_condition
+    from experiment.trial import rendered_feedback
+
+    protocol = load_protocol("power_grid")
+    fb = protocol.feedback
+    rng = np.random.default_rng(int(scale * 1e9) % 2**32)
+    for _ in range(50):
+        direction = rng.normal(size=2)
+        # a feedback whose force is `scale` × the limit (up to rounding)
+        feedback = direction / np.hypot(*direction) * (scale * fb.force_max / fb.force_gain)
+        arrow, force = rendered_feedback(protocol, get_condition("CG-H"), feedback)
+        want = feedback * fb.force_gain
+        size = float(np.hypot(*want))
+        if size > fb.force_max:
+            want = want * (fb.force_max / size)
+        assert arrow is None and np.array_equal(force, want)
+        assert float(np.hypot(*force)) <= fb.force_max * (1 + 1e-15)
+        arrow, force = rendered_feedback(protocol, get_condition("CG-V"), feedback)
+        assert force is None and np.array_equal(arrow, feedback * fb.arrow_scale)
+        assert rendered_feedback(protocol, get_condition("N"), feedback) == (None, None)
