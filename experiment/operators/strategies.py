@@ -97,11 +97,12 @@ def _cover_counts(stretch: np.ndarray, tiles: np.ndarray, shifts: np.ndarray, re
         for k in range(rx.shape[0]):
             if px < box[k, 0] or px > box[k, 1] or py < box[k, 2] or py > box[k, 3]:
                 continue
+            hits = 0  # counted over all samples (no early exit), so the loop vectorises
             for w in range(rx.shape[1]):
                 gx, gy = rx[k, w] - px, ry[k, w] - py
-                if gx * gx + gy * gy <= h2:
-                    count[s] += 1
-                    break
+                hits += gx * gx + gy * gy <= h2
+            if hits > 0:
+                count[s] += 1
     return count
 
 
