@@ -189,6 +189,7 @@ class Controller:
         self._r_diag = np.ascontiguousarray(config.reading_variances(), dtype=np.float64)
         self._r_diag.setflags(write=False)
         self._params = _step_params(config, self.basis)
+        self._param_array = kernel.param_array(self._params)
         self._basis_pair = np.ascontiguousarray(np.stack([self.basis.b0, self.basis.b1]))
         markers = np.asarray(config.sensor.markers, dtype=np.float64)
         self._sensor = np.ascontiguousarray(np.column_stack([markers, self._r_diag]))
@@ -324,27 +325,24 @@ class Controller:
         """
         if P_inv is None:
             P_inv = np.linalg.inv(P)
-        X, usr_d, first, cap_task, cap_scale, substeps, finite, inputs = kernel.control_step(
+        X, usr_d, u_c, usr, feedback, grad, values, scalars = kernel.control_step(
             np.ascontiguousarray(state.control_points, dtype=np.float64),
             np.asarray(state.usr_desired, dtype=np.float64), self._signals(q_hat, u_h, q_hat_dot),
             np.ascontiguousarray(P_inv, dtype=np.float64), float(state.s), float(dt), condition.cg_task,
-            self._basis_pair, self._sensor, self._params,
+            self._basis_pair, self._sensor, self._param_array,
         )
+        return self.outputs(state, X, usr_d, u_c, usr, feedback, grad, values, scalars.tolist())
+
+    def outputs(self, state: ControllerState, X: np.ndarray, usr_d: np.ndarray, u_c: np.ndarray, usr: np.ndarray,
+                feedback: np.ndarray, grad: np.ndarray, values: np.ndarray, scalars: list[float],
+                ) -> tuple[ControllerState, ControlOutput]:
+        """The new state and the :class:`ControlOutput` from what :func:`kernel.control_step` returned
+        (``scalars`` as a list: the first seven of its ``scalars``)."""
+        log_norm, cap_task, cap_scale, substeps, finite, v, w = scalars[:7]
         if not finite:
             raise ValueError("the Constructibility Gramian is not positive definite (is P positive definite?)")
         new_state = ControllerState(X, state.s, usr_d)
-        self._inputs_memo = (X, state.s, np.array(inputs))
-        values = first.values
-        out = ControlOutput(
-            u_c=first.u,
-            usr=first.usr,
-            feedback=first.feedback,
-            log_schatten=float(first.log_norm),
-            gradient=first.grad,
-            task_values=(values[0:3], values[3:4], values[4:5], values[5:7]),
-            loop_length=float(values[4] + self.config.length_desired),
-            cap_task=int(cap_task),
-            cap_scale=float(cap_scale),
-            substeps=int(substeps),
-        )
+        self._inputs_memo = (X, state.s, np.array([v, w]))
+        out = ControlOutput(u_c, usr, feedback, log_norm, grad, (values[0:3], values[3:4], values[4:5], values[5:7]),
+                            float(values[4] + self.config.length_desired), int(cap_task), cap_scale, int(substeps))
         return new_state, out

@@ -46,7 +46,8 @@ def predict(state: EKFState, u: np.ndarray, dt: float, input_cov: np.ndarray) ->
 
 
 @njit(cache=True)
-def _update(q, P, z, weights, markers, r_diag):
+def first_order_update(q, P, z, weights, markers, r_diag):
+    """The information-form update of the module docstring: (q⁺, P⁺, P⁺⁻¹, readings used); unchanged when none."""
     info = np.linalg.inv(P)
     rhs = np.zeros(3)
     used = 0
@@ -75,7 +76,7 @@ def _update(q, P, z, weights, markers, r_diag):
 
 
 @njit(cache=True)
-def _update_second_order(q, P, z, weights, markers, r_diag):
+def second_order_update(q, P, z, weights, markers, r_diag):
     """The second-order update of the module docstring (covariance form over the readings in use)."""
     idx = np.flatnonzero((weights > 0.0) & np.isfinite(z))
     used = idx.size
@@ -112,7 +113,7 @@ def update(
 ) -> EKFState:
     """Measurement update with readings z (NaN where absent) and weights w (0 where absent); first-order
     (information form) or second-order (exact moments of the squared distances; module docstring)."""
-    kernel = _update_second_order if second_order else _update
+    kernel = second_order_update if second_order else first_order_update
     q, P, info, used = kernel(state.q, state.P, np.asarray(z, dtype=float), np.asarray(weights, dtype=float),
                               markers, r_diag)
     if used == 0:
@@ -123,6 +124,14 @@ def update(
 def information(state: EKFState) -> np.ndarray:
     """P⁻¹ (kept from the last update, computed otherwise)."""
     return state.info if state.info is not None else np.linalg.inv(state.P)
+
+
+@njit(cache=True)
+def compiled_inverse(P):
+    """P⁻¹ in compiled code, the same number bit for bit as :func:`numpy.linalg.inv` (which :func:`information`
+    uses): both solve P X = I by LAPACK's ``gesv``, whereas numba's own ``inv`` (``getrf`` + ``getri``)
+    differs in the last bit (tested)."""
+    return np.linalg.solve(P, np.eye(P.shape[0]))
 
 
 @njit(cache=True)
@@ -157,7 +166,8 @@ class EstimateQuality(NamedTuple):
 
 
 @njit(cache=True)
-def _quality(q_true, q_hat, P):
+def quality_numbers(q_true, q_hat, P):
+    """The five numbers of :class:`EstimateQuality`, in its order."""
     e = q_true - q_hat
     e[2] = np.pi - np.mod(np.pi - e[2], 2.0 * np.pi)
     value = e @ np.linalg.solve(P, e)
@@ -169,4 +179,4 @@ def _quality(q_true, q_hat, P):
 def estimate_quality(q_true: np.ndarray, state: EKFState) -> EstimateQuality:
     """:class:`EstimateQuality` of ``state`` against the true pose."""
     q = np.ascontiguousarray(q_true, dtype=np.float64)
-    return EstimateQuality(*(float(x) for x in _quality(q, state.q, np.ascontiguousarray(state.P))))
+    return EstimateQuality(*(float(x) for x in quality_numbers(q, state.q, np.ascontiguousarray(state.P))))

@@ -213,14 +213,29 @@ def evaluate_at(X, usr_d, signals, P_inv, s, cg_task, basis, sensor, prm):
 
 
 @njit(cache=True)
-def control_step(X, usr_d, signals, P_inv, s, dt, cg_task, basis, sensor, prm):
+def control_step(X, usr_d, signals, P_inv, s, dt, cg_task, basis, sensor, params):
     """x_c ← x_c + u_c dt in Euler sub-steps (none moves a point more than max_point_step), usr_d ← usr_d +
     u_h dt (eq. (10)), then usr_d kept within user_leash of the point.
 
-    Returns (X, usr_d, the first sub-step's :class:`Rates`, the most important task any sub-step's cap
-    scaled (0: none) and its smallest scale, the number of sub-steps, all Gramians positive definite,
-    the flat inputs (v, ω) of the new path at s_t).
+    ``params`` is :func:`param_array` of the :class:`StepParams` (an array crosses into numba for a fraction
+    of what a 28-field tuple costs). Returns plain arrays (a NamedTuple costs more than the step's maths to
+    hand back to Python): X, usr_d, and of the first sub-step u_c, usr, f_usr, ∇ log‖G‖_μ and the task
+    values (see :class:`Rates`), then ``scalars`` = (log ‖G‖_μ, the most important task any sub-step's cap
+    scaled (0: none), its smallest scale, the number of sub-steps, 1.0 if all Gramians were positive
+    definite, the flat inputs v and ω of the new path at s_t).
     """
+    prm = unpack_params(params)
+    X, usr_d, first, cap_task, cap_scale, substeps, finite, inputs = euler_substeps(
+        X, usr_d, signals, P_inv, s, dt, cg_task, basis, sensor, prm)
+    scalars = np.array([first.log_norm, cap_task, cap_scale, substeps, 1.0 if finite else 0.0, inputs[0],
+                        inputs[1]])
+    return X, usr_d, first.u, first.usr, first.feedback, first.grad, first.values, scalars
+
+
+@njit(cache=True)
+def euler_substeps(X, usr_d, signals, P_inv, s, dt, cg_task, basis, sensor, prm):
+    """The sub-steps of :func:`control_step`: (X, usr_d, the first sub-step's :class:`Rates`, cap task and
+    scale over the sub-steps, the number of sub-steps, all Gramians positive definite, (v, ω) at s_t)."""
     rows_now, rows_ahead = step_rows(s, prm)
     signals = _observed_rate(X, rows_now, signals, prm)
     u_h = signals[6:8]
@@ -253,6 +268,21 @@ def control_step(X, usr_d, signals, P_inv, s, dt, cg_task, basis, sensor, prm):
     usr_d = _leashed(usr_d, first.usr, prm.user_leash)
     inputs = flat_inputs(X, rows_now, prm.v_guard)
     return X, usr_d, first, cap_task, cap_scale, substeps, finite, inputs
+
+
+def param_array(prm: StepParams) -> np.ndarray:
+    """The :class:`StepParams` as one float64 array, in field order (integers and flags are exact in it)."""
+    return np.array([float(x) for x in prm], dtype=np.float64)
+
+
+@njit(cache=True)
+def unpack_params(a):
+    """:class:`StepParams` from :func:`param_array` (the same numbers, the integers and flags restored)."""
+    return StepParams(
+        int(a[0]), a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12], a[13], a[14], a[15],
+        a[16], a[17], a[18], a[19], a[20], a[21], a[22], int(a[23]), a[24], a[25] != 0.0, a[26] != 0.0,
+        a[27] != 0.0,
+    )
 
 
 @njit(cache=True)

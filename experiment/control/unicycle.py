@@ -12,7 +12,8 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
 
 
 @njit(cache=True)
-def _step(q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+def arc_step(q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+    """Compiled :func:`unicycle_step` (float64 arrays)."""
     x, y, th = q[0], q[1], q[2]
     v, w = u[0], u[1]
     dth = w * dt
@@ -33,7 +34,7 @@ def _step(q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
 
 def unicycle_step(q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     """Exact integration of eq. (6) over dt with (v, ω) held constant (an arc, or a line when ω ≈ 0)."""
-    return _step(np.asarray(q, dtype=np.float64), np.asarray(u, dtype=np.float64), float(dt))
+    return arc_step(np.asarray(q, dtype=np.float64), np.asarray(u, dtype=np.float64), float(dt))
 
 
 @njit(cache=True)
@@ -54,7 +55,7 @@ def _jacobians(q, q_next, u, dt):
 @njit(cache=True)
 def predict_kernel(q, P, u, dt, input_cov):
     """q⁺ and P⁺ = F P Fᵀ + G Q_u Gᵀ (used by :func:`experiment.control.ekf.predict`)."""
-    q_next = _step(q, u, dt)
+    q_next = arc_step(q, u, dt)
     F, G = _jacobians(q, q_next, u, dt)
     P_next = F @ P @ F.T + G @ input_cov @ G.T
     return q_next, 0.5 * (P_next + P_next.T)

@@ -12,27 +12,38 @@ Order of one step of length dt (simulated time t → t + dt):
    control points move: x_c ← x_c + u_c dt;
 4. the estimate's quality against the truth (:class:`experiment.control.ekf.EstimateQuality`: NEES, the
    true errors, λ_min(P⁻¹) and its position-only counterpart) is kept in the loop state for the log.
+
+The numbers of a step are computed in one compiled call (:func:`_world_step`: the robot, the EKF, the
+controller's :func:`~experiment.control.kernel.control_step`, the quality), the same compiled pieces the
+Python-level functions (:func:`~experiment.world.robot.move`, :func:`~experiment.control.ekf.predict`,
+:func:`~experiment.world.sensor.sense`, :func:`~experiment.control.ekf.update`, :meth:`Controller.step`) call
+one by one, with the same random draws in the same order: a step gives the same numbers bit for bit either
+way (tested), in a fraction of the time.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from experiment.control.conditions import Condition
 from experiment.control.controller import Controller, ControllerConfig, ControllerState, ControlOutput
 from experiment.control.ekf import (
     EKFState,
     EstimateQuality,
-    estimate_quality,
-    information,
-    predict,
-    update,
+    compiled_inverse,
+    first_order_update,
+    quality_numbers,
+    second_order_update,
 )
+from experiment.control.kernel import euler_substeps, unpack_params
 from experiment.control.spline import circle_through_pose
-from experiment.world.robot import actuation_noise_std, move
-from experiment.world.sensor import sense
+from experiment.control.unicycle import arc_step, predict_kernel
+from experiment.world.robot import actuation_noise_std
+from experiment.world.sensor import sense_kernel
 
 
 @dataclass(frozen=True)
@@ -65,6 +76,15 @@ class PlantConfig:
     def noise_std(self) -> np.ndarray:
         """σ of the actuation noise on (v, ω) over one control step."""
         return actuation_noise_std(self.actuation_noise_density, self.actuation_noise_std, self.dt)
+
+    @cached_property
+    def step_constants(self) -> np.ndarray:
+        """(dt, σ_v, σ_ω, Q_u,vv, Q_u,ωω): what :func:`_world_step` reads, computed once per configuration.
+        Q_u = diag(σ²) of the filter's model (``input_noise_model``, else the true noise)."""
+        noise_std = self.noise_std()
+        model_std = noise_std if self.input_noise_model is None else np.asarray(self.input_noise_model)
+        cov = model_std * model_std
+        return np.array([self.dt, noise_std[0], noise_std[1], cov[0], cov[1]], dtype=np.float64)
 
 
 @dataclass
@@ -102,25 +122,67 @@ def advance(
 ) -> LoopState:
     """One control step (see the module docstring). Mutates and returns ``state``."""
     c = controller.config
-    dt = plant.dt
     u = controller.flat_inputs(state.ctrl)
-    noise_std = plant.noise_std()
-    state.q_true = move(state.q_true, u, dt, noise_std, rng)
-    model_std = noise_std if plant.input_noise_model is None else np.asarray(plant.input_noise_model)
-    ekf = predict(state.ekf, u, dt, np.diag(model_std * model_std))
     state.step_index += 1
-    if state.step_index % plant.measurement_every == 0:
-        r = controller.reading_variance
-        z, w = sense(state.q_true[:2], c.sensor.markers, r, c.sensor.d1, c.sensor.d2, rng)
-        ekf = update(ekf, z, w, c.sensor.markers, r, c.ekf_update == "second_order")
-    state.ekf = ekf
-    state.t = state.step_index * dt
-    state.ctrl = ControllerState(state.ctrl.control_points, state.t % c.period, state.ctrl.usr_desired)
-    state.ctrl, state.last_output = controller.step(state.ctrl, ekf.q, ekf.P, u_h, dt, condition,
-                                                    P_inv=information(ekf))
+    measure = state.step_index % plant.measurement_every == 0
+    # the draws of robot.move (2) and, when a reading is due, of sensor.sense (one per marker), in that order
+    noise = rng.standard_normal(2 + c.sensor.markers.shape[0] if measure else 2)
+    state.t = state.step_index * plant.dt
+    s = state.t % c.period
+    ekf = state.ekf
+    (q_true, q_hat, P, info, X, usr_d, u_c, usr, feedback, grad, values, scalars) = _world_step(
+        state.q_true, ekf.q, ekf.P, u, noise, measure, c.ekf_update == "second_order", plant.step_constants,
+        state.ctrl.control_points, state.ctrl.usr_desired, np.asarray(u_h, dtype=np.float64), s, condition.cg_task,
+        controller._basis_pair, controller._sensor, controller._param_array)
+    scalars = scalars.tolist()
+    used, nees, position_error, heading_error, lam, lam_xy = scalars[7:]
+    state.q_true = q_true
+    state.ekf = EKFState(q_hat, P, info if used else None)
+    ctrl = ControllerState(state.ctrl.control_points, s, state.ctrl.usr_desired)
+    state.ctrl, state.last_output = controller.outputs(ctrl, X, usr_d, u_c, usr, feedback, grad, values,
+                                                       scalars)
     state.last_inputs = u
-    state.quality = estimate_quality(state.q_true, ekf)
+    state.quality = EstimateQuality(nees, position_error, heading_error, lam, lam_xy)
     return state
+
+
+@njit(cache=True)
+def _world_step(q_true, q_hat, P, u, noise, measure, second_order, constants, X, usr_d, u_h, s, cg_task, basis,
+                sensor, params):
+    """The numbers of :func:`advance` in one compiled call: the real robot moves (eq. (6) with the actuation
+    noise), the EKF predicts, senses and updates (eq. (7)), the controller steps with P⁻¹ (eqs. (4), (5),
+    (8)–(11)), and the estimate's quality. ``noise``: the move's two standard normals, then the sensor's.
+
+    Returns the true pose, q̂, P, P⁻¹, what :func:`experiment.control.kernel.control_step` returns after its
+    X and usr_d, and its ``scalars`` followed by (1.0 if the update used a reading, the quality's five)."""
+    dt, noise_std, input_cov = constants[0], constants[1:3], np.zeros((2, 2))
+    input_cov[0, 0], input_cov[1, 1] = constants[3], constants[4]
+    q_true = arc_step(q_true, u + noise[0:2] * noise_std, dt)  # experiment.world.robot.move
+    q_hat, P = predict_kernel(q_hat, P, u, dt, input_cov)
+    used = 0
+    info = P
+    if measure:
+        markers, r_diag = np.ascontiguousarray(sensor[:, 0:2]), np.ascontiguousarray(sensor[:, 2])
+        prm = unpack_params(params)
+        z, w = sense_kernel(q_true[0:2].copy(), markers, r_diag, prm.d1, prm.d2, noise[2:])
+        if second_order:
+            q_new, P_new, info, used = second_order_update(q_hat, P, z, w, markers, r_diag)
+        else:
+            q_new, P_new, info, used = first_order_update(q_hat, P, z, w, markers, r_diag)
+        if used > 0:
+            q_hat, P = q_new, P_new
+    if used == 0:
+        info = compiled_inverse(P)
+    signals = np.empty(8)
+    signals[0:3] = q_hat
+    signals[3:6] = np.nan  # q̂̇ from the path (kernel.Q_DOT_FROM_PATH)
+    signals[6:8] = u_h
+    X, usr_d, first, cap_task, cap_scale, substeps, finite, inputs = euler_substeps(
+        X, usr_d, signals, info, s, dt, cg_task, basis, sensor, unpack_params(params))
+    nees, position_error, heading_error, lam, lam_xy = quality_numbers(q_true, q_hat, P)
+    scalars = np.array([first.log_norm, cap_task, cap_scale, substeps, 1.0 if finite else 0.0, inputs[0], inputs[1],
+                        1.0 if used > 0 else 0.0, nees, position_error, heading_error, lam, lam_xy])
+    return q_true, q_hat, P, info, X, usr_d, first.u, first.usr, first.feedback, first.grad, first.values, scalars
 
 
 def run_fixed_point(

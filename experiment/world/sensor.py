@@ -11,7 +11,8 @@ from numba import njit
 
 
 @njit(cache=True)
-def _sense(p_true, markers, r_diag, d1, d2, noise):
+def sense_kernel(p_true, markers, r_diag, d1, d2, noise):
+    """The reading (z, w) of :func:`sense` given its standard normals ``noise`` (one per marker)."""
     m = markers.shape[0]
     z = np.full(m, np.nan)
     w = np.zeros(m)
@@ -43,4 +44,4 @@ def sense(
     on where the robot is.
     """
     noise = rng.standard_normal(markers.shape[0])
-    return _sense(np.asarray(p_true, dtype=float)[:2].copy(), markers, r_diag, float(d1), float(d2), noise)
+    return sense_kernel(np.asarray(p_true, dtype=float)[:2].copy(), markers, r_diag, float(d1), float(d2), noise)

@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 import experiment.trial as trial
-from experiment.control.controller import Controller
+from experiment.control.controller import Controller, ControllerState
+from experiment.control.ekf import information
 from experiment.control.saturation import fastest_point, largest_feasible_scale, stack_saturation, uniform_saturation
 from experiment.devices import SimulatedDevice
 from experiment.operators.population import sample_operator_params
 from experiment.protocol import load_protocol
+from experiment.world.plant import advance
 
 OPERATOR = {"power_grid": "power_grid", "infrastructure_monitoring": "monitoring"}
 
@@ -24,15 +26,20 @@ class _Recording(Controller):
         super().__init__(replace(config, saturation="stack"))
         self.calls = []
 
-    def step(self, state, q_hat, P, u_h, dt, condition, q_hat_dot=None, P_inv=None):
-        info = np.linalg.inv(P) if P_inv is None else P_inv
-        self.calls.append((state, np.array(q_hat), np.array(info), np.array(u_h), condition))
-        return super().step(state, q_hat, P, u_h, dt, condition, q_hat_dot, P_inv)
-
 
 def _recorded_trial(monkeypatch, scenario: str, condition: str, seconds: float) -> _Recording:
+    """A trial whose every control step's inputs (the state stepped from, q̂, P⁻¹, u_h) are kept."""
     made = []
     monkeypatch.setattr(trial, "Controller", lambda config: made.append(_Recording(config)) or made[-1])
+
+    def recording_advance(controller, plant, state, u_h, condition, rng):
+        X, usr_d = state.ctrl.control_points, state.ctrl.usr_desired
+        advance(controller, plant, state, u_h, condition, rng)
+        controller.calls.append((ControllerState(X, state.ctrl.s, usr_d), state.ekf.q.copy(), information(state.ekf),
+                                 np.array(u_h), condition))
+        return state
+
+    monkeypatch.setattr(trial, "advance", recording_advance)
     protocol = load_protocol(scenario).with_time_limit(seconds)
     trial.run_trial(protocol, condition, 2, SimulatedDevice(sample_operator_params(2), OPERATOR[scenario], 1002))
     return made[0]
@@ -45,7 +52,7 @@ def test_with_the_caps_active_the_tasks_above_the_scaled_one_keep_their_rates(mo
     ctrl = _recorded_trial(monkeypatch, scenario, condition, seconds)
     scaled = {k: 0 for k in range(1, 6)}
     uniform_change = 0.0  # what the "uniform" rule would have done to the coherency task's rate
-    for state, q_hat, P_inv, u_h, cond in ctrl.calls[1:]:  # the first call is the display's dt = 0 step
+    for state, q_hat, P_inv, u_h, cond in ctrl.calls:
         rates = ctrl.rates(state, q_hat, P_inv, u_h, cond)
         if rates.cap_task == 0:
             continue
