@@ -316,7 +316,7 @@ class _Loop:
     def advance(self, u_h: np.ndarray) -> list:
         """One control step (eq. (6) for the robot, the EKF, the controller); the scenario's events."""
         s = self.state
-        true_prev, est_prev = s.q_true.copy(), s.ekf.q.copy()
+        true_prev, est_prev = s.q_true.tolist(), s.ekf.q.tolist()  # (x, y, θ) as floats, before the step
         advance(self.ctrl, self.plant, s, u_h, self.condition, self.rng)
         self.k += 1
         o = s.last_output
@@ -326,7 +326,7 @@ class _Loop:
             self.device.render_force(self.force)
         if self.live is not None:
             self.live.after_step()
-        events = self.scen.step(s.t, true_prev, s.q_true, est_prev, s.ekf.q)  # (x, y, θ): the rules use x, y
+        events = self.scen.step_xy(s.t, true_prev, s.q_true.tolist(), est_prev, s.ekf.q.tolist())
         self.tally.add(self.k, s, u_h)
         return events
 

@@ -302,11 +302,16 @@ class PowerGridState:
         est_now: np.ndarray,
     ) -> list[TaskEvent]:
         """Apply one step: the real robot moved true_prev→true_now, the estimate est_prev→est_now."""
+        return self.step_xy(t, _xy(true_prev), _xy(true_now), _xy(est_prev), _xy(est_now))
+
+    def step_xy(self, t: float, true_prev: Sequence[float], true_now: Sequence[float], est_prev: Sequence[float],
+                est_now: Sequence[float]) -> list[TaskEvent]:
+        """:meth:`step` with the positions as plain floats (x, y, ...) (what the trial loop has at hand)."""
         t = float(t)
         t0 = t if self._t_last is None else self._t_last
         self._t_last = t
         events: list[TaskEvent] = []
-        (ax, ay), (bx, by) = _xy(true_prev), _xy(true_now)
+        ax, ay, bx, by = true_prev[0], true_prev[1], true_now[0], true_now[1]
         # The real robot: activate the next switch; the rest of the segment may then reach the following
         # one (only with very long steps), so keep testing from the activation point on.
         start = 0.0
@@ -334,7 +339,7 @@ class PowerGridState:
         nxt = self.next_index
         inside = False
         if nxt is not None:
-            dist, _ = _point_segment(*_xy(est_prev), *_xy(est_now), *self._centres[nxt])
+            dist, _ = _point_segment(est_prev[0], est_prev[1], est_now[0], est_now[1], *self._centres[nxt])
             inside = bool(dist <= self.radius)
         if self._est_inside is not None and (not inside or self._est_inside != nxt):
             self._close_pass(t)  # left the disc (or the next switch changed under it)
@@ -481,12 +486,18 @@ class MonitoringState:
         est_now: np.ndarray,
     ) -> list[TaskEvent]:
         """Apply one step (ignored once the trial has ended)."""
+        return self.step_xy(t, _xy(true_prev), _xy(true_now), _xy(est_prev), _xy(est_now))
+
+    def step_xy(self, t: float, true_prev: Sequence[float], true_now: Sequence[float], est_prev: Sequence[float],
+                est_now: Sequence[float]) -> list[TaskEvent]:
+        """:meth:`step` with the positions as plain floats (x, y, ...) (what the trial loop has at hand)."""
         t = float(t)
         if self.done:
             return []
         t0 = t if self._t_last is None else self._t_last
         self._t_last = t
-        real, est = _xy(true_prev) + _xy(true_now), _xy(est_prev) + _xy(est_now)
+        real = (true_prev[0], true_prev[1], true_now[0], true_now[1])
+        est = (est_prev[0], est_prev[1], est_now[0], est_now[1])
         n_real, n_est = _tile_visits(*real, *est, self._centres, self.radius, self._visited, self._hits, self._taus)
         events = self._events(0, "real", n_real, real, t0, t)
         if n_est:
