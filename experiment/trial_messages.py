@@ -53,18 +53,24 @@ def scene_update(t_ns, protocol, scenario_state, ctrl, state, usr, arrow, full: 
     return lf.scene_update(t_ns, *ents)
 
 
+def _values(v) -> list:
+    """The numbers of a vector as Python numbers: ``ndarray.tolist()`` (what ``float(v[i])`` gives, at once)."""
+    return v.tolist() if isinstance(v, np.ndarray) else list(v)
+
+
 def write_step(writer: TrialWriter, t_ns: int, state, ctrl: Controller, condition: Condition, lam: float,
                 u_h: np.ndarray, device_name: str, shown_force: np.ndarray, ended: bool) -> None:
     """The per-step topics (poses, covariance, the operator's command, the controller's state)."""
-    q, qh, o = state.q_true, state.ekf.q, state.last_output
+    q, qh, o = _values(state.q_true), _values(state.ekf.q), state.last_output
     writer.write(lf.TOPIC_TRUTH_POSE, t_ns, lf.pose_in_frame(t_ns, q[0], q[1], q[2]))
     writer.write(lf.TOPIC_ESTIMATE_POSE, t_ns, lf.pose_in_frame(t_ns, qh[0], qh[1], qh[2]))
     writer.write(lf.TOPIC_COVARIANCE, t_ns, lf.covariance(state.ekf.P, lam))
     writer.write(lf.TOPIC_OPERATOR_COMMAND, t_ns, lf.operator_command(u_h, device_name, shown_force, ended))
+    v, omega = _values(state.last_inputs)
     writer.write(lf.TOPIC_CONTROLLER_STATE, t_ns, lf.controller_state(
         s=state.ctrl.s, usr=o.usr, usr_desired=state.ctrl.usr_desired, feedback=o.feedback,
         feedback_mode=condition.feedback, schatten_norm=math.exp(o.log_schatten),
-        v=state.last_inputs[0], omega=state.last_inputs[1], loop_length=o.loop_length))
+        v=v, omega=omega, loop_length=o.loop_length))
     if state.quality is not None:
         writer.write(lf.TOPIC_DIAGNOSTICS, t_ns, lf.diagnostics(state.quality, o.cap_task, o.cap_scale, o.substeps))
 

@@ -599,6 +599,32 @@ def _r(v: float) -> float:
     return round(float(v), SCENE_DECIMALS)
 
 
+def round_array(a: np.ndarray, decimals: int) -> np.ndarray:
+    """``round(float(v), decimals)`` of every element of a float64 array, bit for bit, mostly vectorised.
+
+    Python's ``round`` is correctly rounded: the float nearest to the decimal nearest to the exact ``v``
+    (ties to even). With ``s = 10**decimals`` (exact for decimals <= 22) and ``y = fl(v * s)``, which is within
+    half an ulp of the exact product, the nearest integer ``n`` of the exact product is ``rint(y)`` wherever
+    ``y`` is not within a few ulps of a half-integer and ``|y| < 2**52``; then ``n / s`` (an exact integer
+    over an exact power of ten, one correctly rounded division) is the float nearest to the decimal
+    ``n * 10**-decimals``: what ``round`` gives. Every other element (near a tie, huge, non-finite) is
+    rounded by ``round`` itself.
+    """
+    if not 0 <= decimals <= 22:
+        raise ValueError(f"decimals must be 0..22 (10**decimals exact in float64), got {decimals}")
+    scale = 10.0**decimals
+    with np.errstate(invalid="ignore", over="ignore"):  # non-finite elements go to round() below
+        y = a * scale
+        out = np.rint(y) / scale
+        frac = np.abs(y - np.trunc(y))  # exact (Sterbenz), in [0, 1)
+        sure = (np.abs(frac - 0.5) > 4.0 * np.spacing(np.abs(y))) & (np.abs(y) < 2.0**52)
+    if not sure.all():
+        flat_in, flat_out = a.reshape(-1), out.reshape(-1)
+        for i in np.flatnonzero(~sure.reshape(-1)).tolist():
+            flat_out[i] = round(float(flat_in[i]), decimals)
+    return out
+
+
 def color(r: float, g: float, b: float, a: float = 1.0) -> dict:
     """A ``foxglove.Color`` (components in [0, 1])."""
     return {"r": float(r), "g": float(g), "b": float(b), "a": float(a)}
@@ -662,7 +688,10 @@ def line(
 ) -> dict:
     """A ``foxglove.LinePrimitive`` through planar points [(x, y), ...]: a strip, or a loop if closed."""
     zr = _r(z)
-    pts = [{"x": round(x, SCENE_DECIMALS), "y": round(y, SCENE_DECIMALS), "z": zr} for x, y in _xy_list(points)]
+    if type(points) is np.ndarray and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 2:
+        pts = [{"x": x, "y": y, "z": zr} for x, y in round_array(points, SCENE_DECIMALS).tolist()]
+    else:
+        pts = [{"x": _r(p[0]), "y": _r(p[1]), "z": zr} for p in points]
     return {
         "type": LINE_LOOP if closed else LINE_STRIP,
         "pose": _scene_pose(0.0, 0.0, 0.0, 0.0),

@@ -31,7 +31,7 @@ file is byte-reproducible (wall-clock metadata aside).
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -119,6 +119,7 @@ class TrialWriter:
         self._context = foxglove.Context()  # this file's own: no other sink sees its channels
         self._schemas: dict[str, foxglove.Schema] = {}
         self._channels: dict[str, foxglove.Channel] = {}
+        self._log: dict[str, Callable[[bytes, int], None]] = {}  # topic -> its channel's BaseChannel.log
         self._last_flush_ns: int | None = None
         self._last_log_time_ns: int | None = None
         self._unflushed = 0
@@ -167,6 +168,8 @@ class TrialWriter:
         channel = foxglove.Channel(topic, schema=sdk_schema, message_encoding=lf.MESSAGE_ENCODING,
                                    context=self._context)
         self._channels[topic] = channel
+        # Channel.log(bytes) hands the bytes to Channel.base.log after type checks that cost as much again
+        self._log[topic] = channel.base.log
         return channel
 
     def write(self, topic: str, log_time_ns: int, payload: Mapping[str, Any]) -> None:
@@ -187,12 +190,15 @@ class TrialWriter:
             data = lf.encode(payload)
         except (TypeError, ValueError) as e:
             raise ValueError(f"{topic} at t={t} ns: payload is not JSON-serialisable: {e}") from e
-        channel = self._channels.get(topic) or self._channel(topic)
+        log = self._log.get(topic)
+        if log is None:
+            self._channel(topic)
+            log = self._log[topic]
         if self._last_flush_ns is None:
             self._last_flush_ns = t
         elif t - self._last_flush_ns >= self.flush_interval_ns:
             self.flush(at_ns=t)
-        channel.log(data, log_time=t)
+        log(data, t)
         self._last_log_time_ns = t
         self._unflushed += 1
         self.messages_written += 1

@@ -212,3 +212,33 @@ def test_scene_orientation_is_the_rounded_yaw_quaternion(theta):
     q = lf.yaw_quaternion(theta) if theta else {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
     assert same(pose["orientation"], {k: round(v, 6) for k, v in q.items()})
     assert same(pose["position"], {"x": 1.2346, "y": -0.0, "z": 0.0})
+
+
+ROUNDING_EDGES = [0.03125, -0.03125, 0.00005, -0.00005, 0.00015, 2.5e-5, 1.23455, 1.23465, 0.12345, 9.99995, -0.0, 0.0,
+                  5e-324, 1e-320, 1e300, -1e300, 2.0**52 / 1e4, 4503599627370.5, 1.7976931348623157e308,
+                  float("inf"), -float("inf")]
+
+
+@pytest.mark.parametrize("decimals", [0, 1, 4, 6])
+def test_round_array_is_round_bit_for_bit_at_ties_and_extremes(decimals):
+    rng = np.random.default_rng(decimals)
+    ties = (rng.integers(-10**6, 10**6, 5000) * 2 + 1) / (2 * 10.0**decimals)  # k + 1/2 in units of 10**-decimals
+    values = np.concatenate([ROUNDING_EDGES, ties, rng.normal(size=5000) * 10.0 ** rng.integers(-9, 9, 5000)])
+    got = lf.round_array(values, decimals).tolist()
+    assert [g.hex() for g in got] == [round(v, decimals).hex() for v in values.tolist()]
+    assert math.isnan(lf.round_array(np.array([np.nan]), decimals)[0])
+    grid = values.reshape(-1, 1)[: 2 * (values.size // 2)].reshape(-1, 2)  # any shape
+    assert lf.round_array(grid, decimals).tolist() == [[round(x, decimals) for x in row] for row in grid.tolist()]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=1, max_size=20),
+       st.integers(min_value=0, max_value=8))
+def test_round_array_is_round(values, decimals):
+    got = lf.round_array(np.array(values), decimals).tolist()
+    assert [g.hex() for g in got] == [round(v, decimals).hex() for v in values]
+
+
+def test_round_array_refuses_inexact_scales():
+    with pytest.raises(ValueError, match="decimals must be 0..22"):
+        lf.round_array(np.zeros(2), 23)
