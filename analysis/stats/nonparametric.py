@@ -61,6 +61,37 @@ def friedman_of(design: Design) -> FriedmanResult:
     return FriedmanResult(Q=q, df=df, p=p, kendall_w=w)
 
 
+PERMUTATION_MAX_N = 13  # scipy.stats.wilcoxon's method="auto": an exact permutation test up to this n
+
+
+def wilcoxon_p(x: np.ndarray, y: np.ndarray) -> float:
+    """The two-sided p of ``scipy.stats.wilcoxon(x, y)`` with its defaults (zero differences dropped;
+    NaN when every difference is 0). When scipy would run its permutation test (ties or zeros among the
+    differences, n ≤ :data:`PERMUTATION_MAX_N`), the same p is computed from the exact distribution of the
+    signed-rank sum T⁺ under the 2ᵐ equally likely signs of the m non-zero differences (a convolution of
+    integer counts, the ranks doubled to integers): p = min(1, 2 · min(#{T⁺ ≤ t}, #{T⁺ ≥ t}) / 2ᵐ) — the
+    counts scipy gets by enumerating the flips, in microseconds instead of seconds."""
+    d = np.asarray(x, dtype=float) - np.asarray(y, dtype=float)
+    nonzero = np.abs(d[d != 0])
+    if nonzero.size == 0:
+        return math.nan
+    zeros = d.size - nonzero.size
+    ties = np.unique(nonzero).size < nonzero.size
+    if d.size > PERMUTATION_MAX_N or not (ties or zeros):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return float(stats.wilcoxon(x, y).pvalue)
+    ranks2 = np.rint(2 * stats.rankdata(nonzero)).astype(np.int64)  # average ranks are multiples of ½
+    counts = np.ones(1, dtype=np.int64)
+    for r in ranks2:  # the number of sign patterns giving each value of 2·T⁺
+        counts = np.concatenate([counts, np.zeros(r, dtype=np.int64)]) + np.concatenate(
+            [np.zeros(r, dtype=np.int64), counts])
+    t2 = int(ranks2[d[d != 0] > 0].sum())
+    total = float(2 ** nonzero.size)
+    p = 2 * min(counts[: t2 + 1].sum() / total, counts[t2:].sum() / total)
+    return float(min(1.0, max(0.0, p)))
+
+
 WILCOXON_COLUMNS = ["a", "b", "n", "n_nonzero", "W", "p_unc", "p_bonf"]
 
 

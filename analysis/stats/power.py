@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.stats.multiple import bonferroni, pairs
-from analysis.stats.nonparametric import friedman_of
+from analysis.stats.nonparametric import friedman_of, wilcoxon_p
 from analysis.stats.posthoc import posthoc_ttests_of
 from analysis.stats.rm_anova import rm_anova_of
 from analysis.stats.tables import Design, prepare, validate_long
@@ -141,41 +141,6 @@ def wilcoxon_rows(design: Design, diffs: dict[tuple[str, str], float]) -> list[l
          for a, b in levels]
     adjusted = bonferroni(np.asarray(p, dtype=float))
     return [["wilcoxon", a, b, float(q), diffs[(a, b)]] for (a, b), q in zip(levels, adjusted, strict=True)]
-
-
-PERMUTATION_MAX_N = 13  # scipy.stats.wilcoxon's method="auto": an exact permutation test up to this n
-
-
-def wilcoxon_p(x: np.ndarray, y: np.ndarray) -> float:
-    """The two-sided p of ``scipy.stats.wilcoxon(x, y)`` with its defaults (zero differences dropped;
-    NaN when every difference is 0). When scipy would run its permutation test (ties or zeros among the
-    differences, n ≤ :data:`PERMUTATION_MAX_N`), the same p is computed from the exact distribution of the
-    signed-rank sum T⁺ under the 2ᵐ equally likely signs of the m non-zero differences (a convolution of
-    integer counts, the ranks doubled to integers): p = min(1, 2 · min(#{T⁺ ≤ t}, #{T⁺ ≥ t}) / 2ᵐ) — the
-    counts scipy gets by enumerating the flips, in microseconds instead of seconds."""
-    from scipy import stats
-
-    d = np.asarray(x, dtype=float) - np.asarray(y, dtype=float)
-    nonzero = np.abs(d[d != 0])
-    if nonzero.size == 0:
-        return math.nan
-    zeros = d.size - nonzero.size
-    ties = np.unique(nonzero).size < nonzero.size
-    if d.size > PERMUTATION_MAX_N or not (ties or zeros):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return float(stats.wilcoxon(x, y).pvalue)
-    ranks2 = np.rint(2 * stats.rankdata(nonzero)).astype(np.int64)  # average ranks are multiples of ½
-    counts = np.ones(1, dtype=np.int64)
-    for r in ranks2:  # the number of sign patterns giving each value of 2·T⁺
-        counts = np.concatenate([counts, np.zeros(r, dtype=np.int64)]) + np.concatenate(
-            [np.zeros(r, dtype=np.int64), counts])
-    t2 = int(ranks2[d[d != 0] > 0].sum())
-    total = float(2 ** nonzero.size)
-    p = 2 * min(counts[: t2 + 1].sum() / total, counts[t2:].sum() / total)
-    return float(min(1.0, max(0.0, p)))
 
 
 def observed_effect(design: Design) -> ObservedEffect:
