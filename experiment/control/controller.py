@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -148,21 +149,27 @@ class ControllerState:
     usr_desired: np.ndarray
 
 
-@dataclass(frozen=True)
-class ControlOutput:
-    """What one control step computed (for the robot, the operator's display and the log)."""
+class ControlOutput(NamedTuple):
+    """What one control step computed (for the robot, the operator's display and the log). A NamedTuple (not
+    a dataclass): one is made every control step, and a NamedTuple costs a tenth of a frozen dataclass."""
 
     u_c: np.ndarray  # (2N,) the first sub-step's rate, after the speed cap
     usr: np.ndarray  # current value of the user-controlled property (2,)
     feedback: np.ndarray  # f_usr of eq. (5) (2,)
     log_schatten: float  # log ‖G‖_μ
     gradient: np.ndarray  # ∇_{x_c} log ‖G‖_μ (2N,)
-    task_values: tuple[np.ndarray, ...]
+    values: np.ndarray  # the task values (7,): coherency (3), regularity, length, user (2); see task_values
     loop_length: float
     cap_task: int = 0  # the most important task the speed cap scaled in the step (0: none; 1–4: a task
     #                    of Problem 1 gave way; 5: only the CG ascent)
     cap_scale: float = 1.0  # the factor that task's rate was scaled by (smallest over the sub-steps)
     substeps: int = 1  # Euler sub-steps taken
+
+    @property
+    def task_values(self) -> tuple[np.ndarray, ...]:
+        """The values of tasks 1–4 (eqs. (8)–(10)): coherency (3,), regularity (1,), length (1,), user (2,)."""
+        v = self.values
+        return v[0:3], v[3:4], v[4:5], v[5:7]
 
 
 def _step_params(c: ControllerConfig, basis: SampledBasis) -> kernel.StepParams:
@@ -331,18 +338,18 @@ class Controller:
             np.ascontiguousarray(P_inv, dtype=np.float64), float(state.s), float(dt), condition.cg_task,
             self._basis_pair, self._sensor, self._param_array,
         )
-        return self.outputs(state, X, usr_d, u_c, usr, feedback, grad, values, scalars.tolist())
+        return self.outputs(float(state.s), X, usr_d, u_c, usr, feedback, grad, values, scalars.tolist())
 
-    def outputs(self, state: ControllerState, X: np.ndarray, usr_d: np.ndarray, u_c: np.ndarray, usr: np.ndarray,
+    def outputs(self, s: float, X: np.ndarray, usr_d: np.ndarray, u_c: np.ndarray, usr: np.ndarray,
                 feedback: np.ndarray, grad: np.ndarray, values: np.ndarray, scalars: list[float],
                 ) -> tuple[ControllerState, ControlOutput]:
-        """The new state and the :class:`ControlOutput` from what :func:`kernel.control_step` returned
-        (``scalars`` as a list: the first seven of its ``scalars``)."""
-        log_norm, cap_task, cap_scale, substeps, finite, v, w = scalars[:7]
+        """The new state (at the parameter s it was stepped at) and the :class:`ControlOutput` from what
+        :func:`kernel.control_step` returned (``scalars`` as a list: the first eight of its ``scalars``)."""
+        log_norm, cap_task, cap_scale, substeps, finite, v, w, loop_length = scalars[:8]
         if not finite:
             raise ValueError("the Constructibility Gramian is not positive definite (is P positive definite?)")
-        new_state = ControllerState(X, state.s, usr_d)
-        self._inputs_memo = (X, state.s, np.array([v, w]))
-        out = ControlOutput(u_c, usr, feedback, log_norm, grad, (values[0:3], values[3:4], values[4:5], values[5:7]),
-                            float(values[4] + self.config.length_desired), int(cap_task), cap_scale, int(substeps))
+        new_state = ControllerState(X, s, usr_d)
+        self._inputs_memo = (X, s, np.array([v, w]))
+        out = ControlOutput(u_c, usr, feedback, log_norm, grad, values, loop_length, int(cap_task), cap_scale,
+                            int(substeps))
         return new_state, out

@@ -58,6 +58,8 @@ def _gramian(positions, p_start, p_end, P0_inv, markers, r_diag, d1, d2, c):
         for i in range(markers.shape[0]):
             dx, dy = x - markers[i, 0], y - markers[i, 1]
             w, _ = _weight_and_derivative(np.sqrt(dx * dx + dy * dy), d1, d2)
+            if w == 0.0:  # beyond D2: its terms are zeros, and adding a zero changes no sum (see _gramian_vjp)
+                continue
             a = 4.0 * w * w / r_diag[i]
             hxx += a * dx * dx
             hxy += a * dx * dy
@@ -117,6 +119,10 @@ def _gramian_vjp(positions, p_start, p_end, P0_inv, markers, r_diag, d1, d2, c, 
             dx, dy = x - markers[i, 0], y - markers[i, 1]
             dist = np.sqrt(dx * dx + dy * dy)
             w, dw = _weight_and_derivative(dist, d1, d2)
+            if w == 0.0 and dw == 0.0:
+                # beyond D2 every term below is ±0: a sum that starts at +0 is never −0, and x + (±0) = x,
+                # so leaving them out gives the same bits and saves most of the loop far from the markers
+                continue
             a = 4.0 * w * w / r_diag[i]
             da = 8.0 * w * dw / r_diag[i]
             hxx += a * dx * dx

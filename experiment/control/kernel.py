@@ -110,7 +110,11 @@ def _stack(t1, t2, t3, t4, prm):
     """Tasks 1–4 solved in priority order: u (⁴u), N₄, N₃, the levels and their task numbers.
 
     An all-zero (inactive) regularity task, a potential that is zero everywhere, is left out."""
-    reg_active = np.any(t2.jacobian != 0.0)
+    reg_active = False
+    for x in t2.jacobian.ravel():
+        if x != 0.0:
+            reg_active = True
+            break
     n = t1.jacobian.shape[1]
     rows = 6 + (1 if reg_active else 0)
     J_all = np.empty((rows, n))
@@ -222,14 +226,23 @@ def control_step(X, usr_d, signals, P_inv, s, dt, cg_task, basis, sensor, params
     hand back to Python): X, usr_d, and of the first sub-step u_c, usr, f_usr, ∇ log‖G‖_μ and the task
     values (see :class:`Rates`), then ``scalars`` = (log ‖G‖_μ, the most important task any sub-step's cap
     scaled (0: none), its smallest scale, the number of sub-steps, 1.0 if all Gramians were positive
-    definite, the flat inputs v and ω of the new path at s_t).
+    definite, the flat inputs v and ω of the new path at s_t, the loop length; :func:`step_scalars`).
     """
     prm = unpack_params(params)
     X, usr_d, first, cap_task, cap_scale, substeps, finite, inputs = euler_substeps(
         X, usr_d, signals, P_inv, s, dt, cg_task, basis, sensor, prm)
-    scalars = np.array([first.log_norm, cap_task, cap_scale, substeps, 1.0 if finite else 0.0, inputs[0],
-                        inputs[1]])
+    scalars = step_scalars(first, cap_task, cap_scale, substeps, finite, inputs, prm, 0)
     return X, usr_d, first.u, first.usr, first.feedback, first.grad, first.values, scalars
+
+
+@njit(cache=True)
+def step_scalars(first, cap_task, cap_scale, substeps, finite, inputs, prm, extra):
+    """The scalars of :func:`control_step` as one array, with ``extra`` more entries left for the caller."""
+    out = np.empty(8 + extra)
+    out[0], out[1], out[2], out[3] = first.log_norm, cap_task, cap_scale, substeps
+    out[4], out[5], out[6] = 1.0 if finite else 0.0, inputs[0], inputs[1]
+    out[7] = first.values[4] + prm.length_desired  # the loop length (task 3's value is L − L_d)
+    return out
 
 
 @njit(cache=True)

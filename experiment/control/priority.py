@@ -27,15 +27,20 @@ from numba import njit
 
 @njit(cache=True)
 def _prioritized(J_all, targets, sizes, rank_eps, sigma0, lambda_max):
-    """u, N_K, N_{K−1} and the increments ᵏu − ᵏ⁻¹u of every level (K, n), highest priority first."""
+    """u, N_K, N_{K−1} and the increments ᵏu − ᵏ⁻¹u of every level (K, n), highest priority first.
+
+    The updates of u, of the increments and of N are written as loops over the entries (the same products
+    and sums as the array expressions, without a temporary array per singular vector)."""
     n = J_all.shape[1]
+    levels = sizes.shape[0]
     u = np.zeros(n)
     N = np.eye(n)
-    N_prev = np.eye(n)
-    increments = np.zeros((sizes.shape[0], n))
+    N_prev = N
+    increments = np.zeros((levels, n))
     row = 0
-    for k in range(sizes.shape[0]):
-        N_prev = N.copy()
+    for k in range(levels):
+        if k == levels - 1:
+            N_prev = N.copy()
         m = sizes[k]
         J = J_all[row : row + m]
         err = targets[row : row + m] - J @ u
@@ -46,10 +51,14 @@ def _prioritized(J_all, targets, sizes, rank_eps, sigma0, lambda_max):
             lam2 = lambda_max * lambda_max * (1.0 - (s / sigma0) ** 2) if s < sigma0 else 0.0
             gain = s / (s * s + lam2) if s > 0.0 else 0.0
             coef = gain * (U[:, i] @ err)
-            u += coef * Vt[i]
-            increments[k] += coef * Vt[i]
+            for j in range(n):
+                step = coef * Vt[i, j]
+                u[j] += step
+                increments[k, j] += step
             if s > rank_eps:
-                N -= np.outer(Vt[i], Vt[i])
+                for a in range(n):
+                    for b in range(n):
+                        N[a, b] -= Vt[i, a] * Vt[i, b]
         row += m
     return u, N, N_prev, increments
 

@@ -91,10 +91,19 @@ def regularity_potential(v: np.ndarray, v_min: float, v_guard: float) -> tuple[n
 def flatness_regularity(
     B1: np.ndarray, d1: np.ndarray, v: np.ndarray, ds: float, v_min: float, v_guard: float
 ) -> TaskTerms:
-    """Task 2 (eq. (9)): U = Σ Δs 𝒰(v_k); J₂ = Σ Δs 𝒰'(v_k) (γ'_k/v_k)ᵀ B1_k (all zero when inactive)."""
+    """Task 2 (eq. (9)): U = Σ Δs 𝒰(v_k); J₂ = Σ Δs 𝒰'(v_k) (γ'_k/v_k)ᵀ B1_k (all zero when inactive: then
+    the product is not formed — it would be zeros too, up to their signs)."""
     pot, dpot = regularity_potential(v, v_min, v_guard)
+    value = np.array([ds * pot.sum()])
+    inactive = True
+    for k in range(v.size):
+        if dpot[k] != 0.0 or not (np.isfinite(v[k]) and max(v[k], v_guard) > 0.0):  # else NaN in the product
+            inactive = False
+            break
+    if inactive:
+        return TaskTerms(value, np.zeros((1, 2 * B1.shape[1])), np.zeros(1))
     g = B1.T @ (d1 * (ds * dpot / np.maximum(v, v_guard))[:, None])
-    return TaskTerms(np.array([ds * pot.sum()]), g.reshape(1, -1), np.zeros(1))
+    return TaskTerms(value, g.reshape(1, -1), np.zeros(1))
 
 
 @njit(cache=True)

@@ -39,7 +39,7 @@ from experiment.control.ekf import (
     quality_numbers,
     second_order_update,
 )
-from experiment.control.kernel import euler_substeps, unpack_params
+from experiment.control.kernel import euler_substeps, step_scalars, unpack_params
 from experiment.control.spline import circle_through_pose
 from experiment.control.unicycle import arc_step, predict_kernel
 from experiment.world.robot import actuation_noise_std
@@ -135,12 +135,10 @@ def advance(
         state.ctrl.control_points, state.ctrl.usr_desired, np.asarray(u_h, dtype=np.float64), s, condition.cg_task,
         controller._basis_pair, controller._sensor, controller._param_array)
     scalars = scalars.tolist()
-    used, nees, position_error, heading_error, lam, lam_xy = scalars[7:]
+    used, nees, position_error, heading_error, lam, lam_xy = scalars[8:]
     state.q_true = q_true
     state.ekf = EKFState(q_hat, P, info if used else None)
-    ctrl = ControllerState(state.ctrl.control_points, s, state.ctrl.usr_desired)
-    state.ctrl, state.last_output = controller.outputs(ctrl, X, usr_d, u_c, usr, feedback, grad, values,
-                                                       scalars)
+    state.ctrl, state.last_output = controller.outputs(s, X, usr_d, u_c, usr, feedback, grad, values, scalars)
     state.last_inputs = u
     state.quality = EstimateQuality(nees, position_error, heading_error, lam, lam_xy)
     return state
@@ -155,6 +153,7 @@ def _world_step(q_true, q_hat, P, u, noise, measure, second_order, constants, X,
 
     Returns the true pose, q̂, P, P⁻¹, what :func:`experiment.control.kernel.control_step` returns after its
     X and usr_d, and its ``scalars`` followed by (1.0 if the update used a reading, the quality's five)."""
+    prm = unpack_params(params)
     dt, noise_std, input_cov = constants[0], constants[1:3], np.zeros((2, 2))
     input_cov[0, 0], input_cov[1, 1] = constants[3], constants[4]
     q_true = arc_step(q_true, u + noise[0:2] * noise_std, dt)  # experiment.world.robot.move
@@ -163,7 +162,6 @@ def _world_step(q_true, q_hat, P, u, noise, measure, second_order, constants, X,
     info = P
     if measure:
         markers, r_diag = np.ascontiguousarray(sensor[:, 0:2]), np.ascontiguousarray(sensor[:, 2])
-        prm = unpack_params(params)
         z, w = sense_kernel(q_true[0:2].copy(), markers, r_diag, prm.d1, prm.d2, noise[2:])
         if second_order:
             q_new, P_new, info, used = second_order_update(q_hat, P, z, w, markers, r_diag)
@@ -178,10 +176,10 @@ def _world_step(q_true, q_hat, P, u, noise, measure, second_order, constants, X,
     signals[3:6] = np.nan  # q̂̇ from the path (kernel.Q_DOT_FROM_PATH)
     signals[6:8] = u_h
     X, usr_d, first, cap_task, cap_scale, substeps, finite, inputs = euler_substeps(
-        X, usr_d, signals, info, s, dt, cg_task, basis, sensor, unpack_params(params))
-    nees, position_error, heading_error, lam, lam_xy = quality_numbers(q_true, q_hat, P)
-    scalars = np.array([first.log_norm, cap_task, cap_scale, substeps, 1.0 if finite else 0.0, inputs[0], inputs[1],
-                        1.0 if used > 0 else 0.0, nees, position_error, heading_error, lam, lam_xy])
+        X, usr_d, signals, info, s, dt, cg_task, basis, sensor, prm)
+    scalars = step_scalars(first, cap_task, cap_scale, substeps, finite, inputs, prm, 6)
+    scalars[8] = 1.0 if used > 0 else 0.0
+    scalars[9], scalars[10], scalars[11], scalars[12], scalars[13] = quality_numbers(q_true, q_hat, P)
     return q_true, q_hat, P, info, X, usr_d, first.u, first.usr, first.feedback, first.grad, first.values, scalars
 
 
