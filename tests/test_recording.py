@@ -518,3 +518,14 @@ def test_abort_before_any_message(tmp_path):
     log = read_trial(w.partial_path)
     assert not log.salvaged and log.metadata == metadata()
     assert log.payloads("/events")[0]["message"] == "trial aborted: operator quit before the start"
+
+
+@pytest.mark.parametrize("options", [{"compression_level": 3}, {"compression": "lz4"}, {"compression": "none"}])
+def test_compression_options_change_the_bytes_not_the_messages(tmp_path, options):
+    written = write_trial(tmp_path / "a.mcap", steps=60)
+    write_trial(tmp_path / "b.mcap", steps=60, **options)
+    assert read_trial(tmp_path / "b.mcap").messages == read_trial(tmp_path / "a.mcap").messages
+    assert read_trial(tmp_path / "a.mcap").messages == {t: m for t, m in written.items()}
+    with open(tmp_path / "b.mcap", "rb") as f:
+        kinds = {ci.compression for ci in make_reader(f, validate_crcs=True).get_summary().chunk_indexes}
+    assert kinds == {{"none": ""}.get(options.get("compression"), options.get("compression", "zstd"))}

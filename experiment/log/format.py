@@ -31,8 +31,9 @@ topic                    schema                      rate
 /trial/outcome           navstudy.TrialOutcome       once, at the end of the trial
 =======================  ==========================  ===========================================
 
-Size (measured by ``tests/test_recording.py::test_bytes_per_minute``, zstd level 3 as the mcap
-writer uses, chunks flushed every simulated second, full-precision floats with noise): the five
+Size (measured by ``tests/test_recording.py::test_bytes_per_minute``, zstd — level 1, the writer's default,
+is as small as level 3 on these chunks — chunks flushed every simulated second, full-precision floats with
+noise): the five
 per-step topics at 50 Hz alone take about 1.2 MB per minute (about 30 varying float64 per step, which cost
 ~8 bytes each even as compressed JSON digits, plus 16 bytes of MCAP message index per message).
 Adding /path (12 control points, 60 samples) and the full /scene (4 markers, 100 tiles, path strip,

@@ -60,7 +60,9 @@ class TrialWriter:
 
     ``metadata``: the ``navstudy.trial`` map (str -> str, all keys of ``log_format.METADATA_KEYS``;
     ``format_version`` is filled in if absent). ``flush_interval_ns``: simulated time between
-    automatic chunk flushes. ``compression``: "zstd", "lz4" or "none". ``chunk_size``: a chunk is
+    automatic chunk flushes. ``compression``: "zstd", "lz4" or "none"; ``compression_level``: zstd's level
+    (1 by default: on these ~30 kB chunks as small as level 3 and faster, with tables small enough to stay
+    out of the way of the control step's caches; 0 is the library default, 3). ``chunk_size``: a chunk is
     also closed when its uncompressed size exceeds this many bytes. ``fsync``: ``os.fsync`` on every
     flush (turn off only for simulated, re-runnable studies: without it a killed process still loses
     nothing that was flushed, but a power cut may). ``validate``: check every payload against its
@@ -75,6 +77,7 @@ class TrialWriter:
         *,
         flush_interval_ns: int = 1_000_000_000,
         compression: str = "zstd",
+        compression_level: int = 1,
         chunk_size: int = 1024 * 1024,
         fsync: bool = True,
         validate: bool = False,
@@ -114,6 +117,7 @@ class TrialWriter:
             chunk_size=chunk_size,
             disable_seeking=True,  # chunks built in memory, written whole
             calculate_data_section_crc=False,  # chunks have their own CRC; this one only a full scan could check
+            compression_level=compression_level,
             compression_threads=0,  # compress in this thread: deterministic bytes, no thread per file
         )
         self._context = foxglove.Context()  # this file's own: no other sink sees its channels
