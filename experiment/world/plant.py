@@ -130,15 +130,17 @@ def advance(
     state.t = state.step_index * plant.dt
     s = state.t % c.period
     ekf = state.ekf
-    (q_true, q_hat, P, info, X, usr_d, u_c, usr, feedback, grad, values, scalars) = _world_step(
+    vec, mats, X, scalars = _world_step(
         state.q_true, ekf.q, ekf.P, u, noise, measure, c.ekf_update == "second_order", plant.step_constants,
         state.ctrl.control_points, state.ctrl.usr_desired, np.asarray(u_h, dtype=np.float64), s, condition.cg_task,
         controller._basis_pair, controller._sensor, controller._param_array)
+    n = vec.size - 19  # 2N: u_c and the gradient
     scalars = scalars.tolist()
     used, nees, position_error, heading_error, lam, lam_xy = scalars[8:]
-    state.q_true = q_true
-    state.ekf = EKFState(q_hat, P, info if used else None)
-    state.ctrl, state.last_output = controller.outputs(s, X, usr_d, u_c, usr, feedback, grad, values, scalars)
+    state.q_true = vec[0:3]
+    state.ekf = EKFState(vec[3:6], mats[0], mats[1] if used else None)
+    state.ctrl, state.last_output = controller.outputs(s, X, vec[6:8], vec[19 : 19 + n // 2], vec[8:10], vec[10:12],
+                                                       vec[19 + n // 2 :], vec[12:19], scalars)
     state.last_inputs = u
     state.quality = EstimateQuality(nees, position_error, heading_error, lam, lam_xy)
     return state
@@ -151,8 +153,10 @@ def _world_step(q_true, q_hat, P, u, noise, measure, second_order, constants, X,
     noise), the EKF predicts, senses and updates (eq. (7)), the controller steps with P⁻¹ (eqs. (4), (5),
     (8)–(11)), and the estimate's quality. ``noise``: the move's two standard normals, then the sensor's.
 
-    Returns the true pose, q̂, P, P⁻¹, what :func:`experiment.control.kernel.control_step` returns after its
-    X and usr_d, and its ``scalars`` followed by (1.0 if the update used a reading, the quality's five)."""
+    Returns four arrays (each array handed back to Python costs more than slicing one): ``vec`` = (the true
+    pose, q̂, usr_d, and of the first sub-step usr, f_usr, the task values, u_c, ∇ log‖G‖_μ), ``mats`` = (P, P⁻¹),
+    the new control points X, and the ``scalars`` of :func:`experiment.control.kernel.control_step` followed by
+    (1.0 if the update used a reading, the quality's five numbers)."""
     prm = unpack_params(params)
     dt, noise_std, input_cov = constants[0], constants[1:3], np.zeros((2, 2))
     input_cov[0, 0], input_cov[1, 1] = constants[3], constants[4]
@@ -180,7 +184,15 @@ def _world_step(q_true, q_hat, P, u, noise, measure, second_order, constants, X,
     scalars = step_scalars(first, cap_task, cap_scale, substeps, finite, inputs, prm, 6)
     scalars[8] = 1.0 if used > 0 else 0.0
     scalars[9], scalars[10], scalars[11], scalars[12], scalars[13] = quality_numbers(q_true, q_hat, P)
-    return q_true, q_hat, P, info, X, usr_d, first.u, first.usr, first.feedback, first.grad, first.values, scalars
+    n = first.u.size
+    vec = np.empty(19 + 2 * n)
+    vec[0:3], vec[3:6], vec[6:8], vec[8:10], vec[10:12], vec[12:19] = (q_true, q_hat, usr_d, first.usr,
+                                                                       first.feedback, first.values)
+    vec[19 : 19 + n] = first.u
+    vec[19 + n :] = first.grad
+    mats = np.empty((2, 3, 3))
+    mats[0], mats[1] = P, info
+    return vec, mats, X, scalars
 
 
 def run_fixed_point(
