@@ -22,9 +22,9 @@ not finite, outside the transform's domain — so that a study with them has no 
 rows in the order the report sees them (enrolment names for the trials, the ratings' own order for the
 questionnaire), drops the incomplete ones as the report does, and the studies of a batch with the same number of
 complete members are tested together by :func:`analysis.stats.batched.batch_tests`. A pool whose tables the
-matrices cannot mirror (a participant with a condition twice or only some conditions, a metric list that depends
-on the members), and a study near one of the report's exact-zero decisions (``BatchTests.fallback``), take the
-reference path.
+matrices cannot mirror (a participant with a condition twice, or without a trial of every condition; a metric
+list that depends on the members), a study whose members lack a condition altogether, and a study near one of the
+report's exact-zero decisions (``BatchTests.fallback``), take the reference path.
 
 Studies run in batches (one engine task each, cached by the pool's key, the size, the seed, the batch
 and the analysis code, this module included), so more studies later reuse the batches already done.
@@ -145,13 +145,15 @@ def _undefined(levels: Sequence[str], wilcoxon: bool) -> list[list]:
 @dataclass(frozen=True)
 class MetricMatrix:
     """One scenario × metric of a pool on the report's analysed scale: ``values`` (pool × ``levels``),
-    ``complete`` (a value for every level), ``refused`` (a value the report refuses: a study with this
-    participant has no tests of the metric), ``rank`` (the questionnaire's row order; None: enrolment names)."""
+    ``covered`` (a row for each level), ``complete`` (a value for every level), ``refused`` (a value the report
+    refuses: a study with this participant has no tests of the metric), ``rank`` (the questionnaire's row order;
+    None: enrolment names)."""
 
     scenario: str
     metric: str
     levels: tuple[str, ...]
     values: np.ndarray
+    covered: np.ndarray
     complete: np.ndarray
     refused: np.ndarray
     rank: np.ndarray | None
@@ -174,6 +176,8 @@ def pool_matrices(pool_trials: pd.DataFrame, pool_ratings: pd.DataFrame, people:
 
     q = questionnaires_of(pool_ratings)
     levels = tuple(condition_order(pool_trials[WITHIN].unique()))
+    if (pool_trials.groupby(SUBJECT)[WITHIN].nunique() != len(levels)).any():
+        return None  # a study's conditions (the names of its undefined rows) would depend on its members
     blank = pool_trials.assign(**{m.name: math.nan for m in METRIC_SPECS if m.only and m.name in pool_trials})
     out = []
     for scenario in scenarios:
@@ -182,7 +186,7 @@ def pool_matrices(pool_trials: pd.DataFrame, pool_ratings: pd.DataFrame, people:
             return None
         for spec in specs:
             matrix = metric_matrix(spec, scenario, pool_trials, q, people)
-            if matrix is None or (spec.source != "questionnaire" and matrix.levels != levels):
+            if matrix is None:
                 return None
             out.append(matrix)
     return PoolMatrices(tuple(out), levels)
@@ -190,7 +194,7 @@ def pool_matrices(pool_trials: pd.DataFrame, pool_ratings: pd.DataFrame, people:
 
 def metric_matrix(spec, scenario: str, pool_trials: pd.DataFrame, q, people: Sequence[str]) -> MetricMatrix | None:
     """:class:`MetricMatrix` of one scenario × metric from :func:`analysis.report.results.metric_data` of the
-    whole pool (None when a participant has a condition twice or only some conditions)."""
+    whole pool (None when a participant has a condition twice)."""
     from analysis.report.results import metric_data
     from analysis.report.trial_table import condition_order
     from analysis.stats.transforms import transform_values
@@ -201,11 +205,12 @@ def metric_matrix(spec, scenario: str, pool_trials: pd.DataFrame, q, people: Seq
     data = data.assign(**{SUBJECT: data[SUBJECT].map(lambda v: str(v).strip()),
                           WITHIN: data[WITHIN].map(lambda v: str(v).strip())})
     levels = tuple(condition_order(data[WITHIN]))
-    counts = data.groupby(SUBJECT)[WITHIN].agg(["size", "nunique"])
-    if ((counts["size"] != len(levels)) | (counts["nunique"] != len(levels))).any():
+    if data.duplicated([SUBJECT, WITHIN]).any():
         return None
     raw = data.pivot(index=SUBJECT, columns=WITHIN, values=spec.name).reindex(index=list(people),
                                                                              columns=list(levels))
+    covered = data.assign(row=1.0).pivot(index=SUBJECT, columns=WITHIN, values="row").reindex(
+        index=list(people), columns=list(levels)).notna().to_numpy()
     raw = raw.to_numpy(dtype=float)
     refused = np.isinf(raw)
     if spec.transform == "arcsine":
@@ -214,12 +219,11 @@ def metric_matrix(spec, scenario: str, pool_trials: pd.DataFrame, q, people: Seq
         refused |= raw < 0
     with np.errstate(invalid="ignore"):
         values = transform_values(raw, spec.transform)
-    present = np.isin(np.asarray(people, dtype=object), data[SUBJECT].unique())
     rank = None
     if spec.source == "questionnaire":
         first = dict(zip(data[SUBJECT].iloc[::-1], range(len(data) - 1, -1, -1), strict=True))
         rank = np.array([first.get(p, len(data)) for p in people])
-    return MetricMatrix(scenario, spec.name, levels, values, present & ~np.isnan(raw).any(axis=1),
+    return MetricMatrix(scenario, spec.name, levels, values, covered, covered.all(axis=1) & ~np.isnan(raw).any(axis=1),
                         refused.any(axis=1), rank)
 
 
@@ -228,19 +232,23 @@ def fast_batch(matrices: PoolMatrices, studies: Sequence[tuple[int, Sequence[int
     """Rows :data:`COLUMNS` of ``studies`` (index, members in enrolment order) from the pool's matrices, and the
     indices of the studies the fast path leaves to the reference (module docstring)."""
     from analysis.report.measures import ALPHA
-    from analysis.stats.batched import batch_tests, test_labels
+    from analysis.stats.batched import batch_tests, row_labels
 
     cells: dict[tuple[int, int], tuple[list, list]] = {}
     buckets: dict[tuple[int, int], list[tuple[int, list[int]]]] = {}
+    fallback: set[int] = set()
     for j, members in studies:
         by_name = [members[i] for i in sorted(range(len(members)), key=lambda i: f"P{i + 1:02d}")]
         for mi, m in enumerate(matrices.metrics):
             rows = by_name if m.rank is None else sorted(members, key=lambda r, m=m: m.rank[r])
+            seen = m.covered[rows].any(axis=0)
+            if seen.any() and not seen.all():  # the study has fewer conditions than the pool
+                fallback.add(j)
+                continue
             kept = [r for r in rows if m.complete[r]]
             if m.refused[rows].any() or len(kept) < 3:
                 continue
             buckets.setdefault((mi, len(kept)), []).append((j, kept))
-    fallback: set[int] = set()
     for (mi, _), group in buckets.items():
         m = matrices.metrics[mi]
         res = batch_tests(m.values[np.array([kept for _, kept in group])], m.levels, alpha=ALPHA, wilcoxon=wilcoxon)
@@ -254,7 +262,7 @@ def fast_batch(matrices: PoolMatrices, studies: Sequence[tuple[int, Sequence[int
             continue
         for mi, m in enumerate(matrices.metrics):
             p, e = cells.get((j, mi), (None, None))
-            labels = test_labels(m.levels if p is not None else matrices.levels, wilcoxon)
+            labels = row_labels(m.levels if p is not None else matrices.levels, wilcoxon)
             p = p if p is not None else [math.nan] * len(labels)
             e = e if e is not None else [math.nan] * len(labels)
             rows += [[j, m.scenario, m.metric, *label, pv, ev] for label, pv, ev in zip(labels, p, e, strict=True)]
