@@ -17,14 +17,16 @@ visited by the estimated robot. Done at the time limit or when the participant e
 (:meth:`MonitoringState.end`).
 
 Everything here is a deterministic function of the positions fed to ``step``; nothing knows about the
-controller, the EKF or the operator. Segment–point distances are computed for all switches/tiles at once
-(:func:`segment_point_distance`), so a step costs a few microseconds whatever the number of tiles.
+controller, the EKF or the operator. Segment–point distances are those of :func:`segment_point_distance`
+(compiled with numba); a step computes them, with the same arithmetic, for the next switch only and for the
+tiles not yet visited only, in one compiled call for both robots, so it costs a few microseconds.
 
 Crossing a centre between two samples counts (the whole segment is tested, not its end points). The
 reported event time is interpolated along the segment between the previous and the current step time,
 and the event position is the point of the segment closest to the centre. ``display()`` returns
 *copies* (read-only arrays): a simulated operator with a reaction delay keeps old displays in a queue,
-and they must not change under it.
+and they must not change under it. The copy is made when the display changes (a switch comes on, a tile
+is shown visited): until then ``display()`` returns the same object.
 
 The parameters (switches, order, radii; the tile grid) are the protocol's sections, validated there:
 :class:`experiment.protocol.PowerGridConfig` (``[power_grid]``) and
