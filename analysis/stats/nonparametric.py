@@ -9,7 +9,8 @@ change, so its results depend on the transform like the parametric tests do.
 * Wilcoxon pairs: ``scipy.stats.wilcoxon`` with its defaults (zero differences dropped,
   ``zero_method="wilcox"``; exact null distribution when possible, else the normal approximation
   without continuity correction); ``W`` is the smaller of the two signed-rank sums; two-sided p;
-  Bonferroni over all k(k − 1)/2 pairs.
+  Bonferroni over all k(k − 1)/2 pairs. Where scipy would run its permutation test (ties or zero
+  differences, n ≤ 13), :func:`wilcoxon_p` gives the same p from the exact signed-rank distribution.
 """
 
 from __future__ import annotations
@@ -117,8 +118,8 @@ def wilcoxon_pairs_of(design: Design) -> pd.DataFrame:
         else:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                res = stats.wilcoxon(x, y)
-            w, p = float(res.statistic), float(res.pvalue)
+                w = float(stats.wilcoxon(x, y, method="asymptotic").statistic)  # the same min(T⁺, T⁻)
+            p = wilcoxon_p(x, y)  # scipy's p, without its seconds-long permutation test at n ≤ 13 with ties
         rows.append({"a": a, "b": b, "n": x.size, "n_nonzero": nonzero, "W": w, "p_unc": p})
     out = pd.DataFrame(rows)
     out["p_bonf"] = bonferroni(out["p_unc"].to_numpy())

@@ -158,3 +158,24 @@ def test_the_wilcoxon_p_at_13_with_ties_and_beyond():
     assert pw.wilcoxon_p(x, y) == stats.wilcoxon(x, y).pvalue
     x, y = rng.integers(0, 6, 20).astype(float), rng.integers(0, 6, 20).astype(float)  # n > 13: asymptotic
     assert pw.wilcoxon_p(x, y) == stats.wilcoxon(x, y).pvalue
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(3, 13).flatmap(lambda n: st.lists(st.lists(st.integers(0, 4), min_size=3, max_size=3),
+                                                     min_size=n, max_size=n)))
+def test_the_reports_wilcoxon_pairs_are_scipys(rows):
+    """The report's table (analysis.stats.nonparametric.wilcoxon_pairs_of, p through wilcoxon_p) holds scipy's
+    statistic and p of every pair, ties and zero differences included."""
+    from analysis.stats.nonparametric import wilcoxon_pairs_of
+
+    wide = pd.DataFrame(np.sqrt(np.asarray(rows, dtype=float)), columns=["a", "b", "c"])
+    table = wilcoxon_pairs_of(_design(wide))
+    for r in table.itertuples(index=False):
+        x, y = wide[r.a].to_numpy(), wide[r.b].to_numpy()
+        if np.all(x == y):
+            assert math.isnan(r.W) and math.isnan(r.p_unc)
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ref = stats.wilcoxon(x, y)
+        assert (r.W, r.p_unc) == (ref.statistic, ref.pvalue)
