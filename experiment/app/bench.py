@@ -141,16 +141,22 @@ def scale_benchmark() -> dict:
     """The keys of issue #15 that take a minute or more (``navstudy bench --scale``)."""
     from experiment.app.bench_scale import cold_start_s, dask_speedup_2_workers, metrics_only_realtime_factor
 
+    cold = cold_start_s()
     return {"metrics_only_realtime_factor": metrics_only_realtime_factor()["metrics_only_realtime_factor"],
-            "cold_start_s": cold_start_s()["cold_start_s"],
+            "cold_start_s": cold["cold_start_s"], "cold_start_no_cache_s": cold["cold_start_no_cache_s"],
             "dask_speedup_2_workers": dask_speedup_2_workers()["dask_speedup_2_workers"]}
+
+
+def _seconds(value: float | None) -> str:
+    return "n/a (needs a source checkout)" if value is None else f"{value:.1f} s"
 
 
 def _scale_rows(result: dict) -> list[tuple[str, str, str]]:
     if "cold_start_s" not in result:
         return []
     return [("metrics-only trial, real-time factor", f"{result['metrics_only_realtime_factor']:.0f} ×", "target ≥ 500"),
-            ("first trial in a fresh process, empty numba cache", f"{result['cold_start_s']:.1f} s", "target ≤ 10 s"),
+            ("first trial after a fresh install (the wheel)", _seconds(result["cold_start_s"]), "target ≤ 10 s"),
+            ("first trial, empty numba cache (compiling)", _seconds(result["cold_start_no_cache_s"]), ""),
             ("Dask speed-up, 2 workers over 1", f"{result['dask_speedup_2_workers']:.2f} ×", "target ≥ 1.8")]
 
 

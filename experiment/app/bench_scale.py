@@ -58,6 +58,9 @@ def metrics_only_realtime_factor(scenario: str = "infrastructure_monitoring", se
             "wall_s": wall}
 
 
+_SOURCE = Path(__file__).resolve().parents[2]  # the checkout, when navstudy runs from one
+
+
 def _first_trial_seconds(env: dict[str, str], scenario: str, cwd: str | None = None) -> float:
     t0 = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", _FIRST_TRIAL.format(scenario=scenario)], env=env, check=True,
@@ -70,7 +73,7 @@ def _first_trial_seconds(env: dict[str, str], scenario: str, cwd: str | None = N
 def _fresh_install(folder: Path) -> Path:
     """Build the wheel of this checkout (the sources beside this package; no build isolation, so the
     build step finds numba) into ``folder`` and install it with ``--target``; returns the target."""
-    source = Path(__file__).resolve().parents[2]
+    source = _SOURCE
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check"]
     build = folder / "build-source"  # a clean copy: a stale build/ of the checkout must not be reused
     shutil.copytree(source, build, ignore=shutil.ignore_patterns(
@@ -85,14 +88,17 @@ def _fresh_install(folder: Path) -> Path:
     return target
 
 
-def cold_start_s(scenario: str = "power_grid") -> dict[str, float]:
+def cold_start_s(scenario: str = "power_grid") -> dict[str, float | None]:
     """``{"cold_start_s", "cold_start_no_cache_s", "warm_start_s"}``: a new process's first (metrics-only)
     trial, interpreter start included: from a fresh install of the wheel (building it is not counted),
-    with an empty numba cache, and with the existing cache."""
+    with an empty numba cache, and with the existing cache. ``cold_start_s`` is None when navstudy runs from an
+    installed wheel (there are no sources to build one from)."""
     plain = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    with tempfile.TemporaryDirectory(prefix="navstudy-wheel-") as folder:
-        target = _fresh_install(Path(folder))
-        fresh = _first_trial_seconds({**plain, "PYTHONPATH": str(target)}, scenario, cwd=folder)
+    fresh = None  # run from an installed wheel there are no sources to build one from
+    if (_SOURCE / "pyproject.toml").is_file():
+        with tempfile.TemporaryDirectory(prefix="navstudy-wheel-") as folder:
+            target = _fresh_install(Path(folder))
+            fresh = _first_trial_seconds({**plain, "PYTHONPATH": str(target)}, scenario, cwd=folder)
     with tempfile.TemporaryDirectory(prefix="navstudy-cold-") as empty:
         cold = _first_trial_seconds({**os.environ, "NUMBA_CACHE_DIR": empty}, scenario)
     return {"cold_start_s": fresh, "cold_start_no_cache_s": cold, "warm_start_s": _first_trial_seconds(plain, scenario)}
