@@ -2,7 +2,7 @@
 
 A batch is an array ``Y`` of shape (S, n, k): S studies of the same ``n`` complete subjects × ``k`` levels
 (on the analysed scale, subjects in the order the report sees them). For each study the same rows as
-:func:`~analysis.stats.power.test_rows` (:func:`test_labels`), with the same definitions:
+:func:`~analysis.stats.power.test_rows` (:func:`row_labels`), with the same definitions:
 
 * the one-way repeated-measures ANOVA of :func:`analysis.stats.rm_anova.rm_anova_of` with ``correction="auto"``:
   F = MS_effect / MS_error on (k − 1, (k − 1)(n − 1)) df; Mauchly's test (pingouin's / R's χ² approximation
@@ -43,7 +43,7 @@ RESIDUAL_MARGIN = 100.0
 
 @dataclass(frozen=True)
 class BatchTests:
-    """``p`` and ``effect`` of shape (S, rows) in :func:`test_labels` order; ``fallback`` (S,): studies the
+    """``p`` and ``effect`` of shape (S, rows) in :func:`row_labels` order; ``fallback`` (S,): studies the
     caller must compute with the report's own functions (module docstring)."""
 
     p: np.ndarray
@@ -51,7 +51,7 @@ class BatchTests:
     fallback: np.ndarray
 
 
-def test_labels(levels: Sequence[str], wilcoxon: bool = False) -> list[tuple[str, str, str]]:
+def row_labels(levels: Sequence[str], wilcoxon: bool = False) -> list[tuple[str, str, str]]:
     """``(test, a, b)`` of each row, in :func:`analysis.stats.power.test_rows` order."""
     tests = ("ttest", "wilcoxon") if wilcoxon else ("ttest",)
     return [("anova", "", ""), ("friedman", "", "")] + [(t, a, b) for t in tests for a, b in pairs(levels)]
