@@ -19,6 +19,7 @@ analysis, ``navstudy inspect`` and replay).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import re
@@ -26,7 +27,8 @@ import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -42,6 +44,7 @@ from experiment.log.metrics import (
     POWER_GRID,
     Events,
     Layout,
+    LogData,
     TrialMetrics,
     compute_metrics,
     pose_positions,
@@ -78,6 +81,9 @@ NO_TRIALS = "{path}: no complete trial files to analyse (looked for trials/<part
 _FILE_NAME = re.compile(r"^(?P<position>\d+)_(?P<condition>.+)_a(?P<attempt>\d+)\.mcap(?P<partial>\.partial)?$")
 #: Files the report reads in parallel processes from this many files on (the pool costs ~0.3 s).
 PARALLEL_FROM = 12
+#: Up to this many trial files, the first read keeps every analysed trial's series for the figures
+#: (:attr:`TrialTable.series`, ~0.4 MB per 400-s trial); beyond it the figures read theirs again.
+KEEP_SERIES_UP_TO = 240
 
 
 def condition_order(conditions: Iterable[str]) -> list[str]:
@@ -124,10 +130,18 @@ class TrialTable:
     files_read: int
     seconds: float
     registry: RegistryInfo | None = None
+    series: dict[str, TrialSeries] = field(default_factory=dict, repr=False)
+    """The figures' series of the analysed trials, by ``file`` (empty when not kept: :data:`KEEP_SERIES_UP_TO`)."""
 
     @property
     def excluded(self) -> list[TrialProblem]:
         return [p for p in self.problems if p.excluded]
+
+    def series_of(self, file: str) -> TrialSeries:
+        """The series of the analysed trial ``file`` (as in :attr:`trials`): kept from the first read, or
+        read again (:func:`trial_series`)."""
+        kept = self.series.get(file)
+        return kept if kept is not None else trial_series(self.data_dir, file)
 
 
 @dataclass
@@ -200,8 +214,9 @@ def _identity(rel: PurePosixPath) -> dict[str, Any]:
     return ident
 
 
-def _read_one(path: str) -> tuple[str, dict | None, str]:
-    """Worker: (path, result dict, error message)."""
+def _read_one(path: str, series: bool = False) -> tuple[str, dict | None, str]:
+    """Worker: (path, result dict, error message); with ``series``, an analysable trial's result has its
+    :class:`TrialSeries` too (``file`` left empty), from the same read."""
     try:
         log = read_log(path)
     except Exception as exc:  # CorruptLogError, OSError, anything: the file is unreadable
@@ -222,6 +237,8 @@ def _read_one(path: str) -> tuple[str, dict | None, str]:
         except Exception as exc:
             return path, result, f"metrics could not be computed ({type(exc).__name__}: {exc})"
         result["metrics"] = m
+        if series:
+            result["series"] = log_series(log, "")
     return path, result, ""
 
 
@@ -246,15 +263,19 @@ def read_trials(data_dir: str | Path, *, workers: int | None = None, require: bo
     finished, partial = trial_files(data_dir)
     reg = _usable_registry(data_dir)
     problems = [_partial_problem(data_dir, p, reg) for p in partial]
-    candidates = _candidates(data_dir, _read_all([str(p) for p in finished], workers), problems, reg)
+    results = _read_all([str(p) for p in finished], workers, series=len(finished) <= KEEP_SERIES_UP_TO)
+    candidates = _candidates(data_dir, results, problems, reg)
     rows = _select(candidates, problems, reg)
     if reg is not None:
         problems += _registry_problems(data_dir, reg, rows, problems)
     elif rows:
         problems.append(TrialProblem("registry.sqlite", "registry", NO_REGISTRY, excluded=False))
+    kept = {r["file"]: r.pop("_series") for r in rows}
+    series = {f: dataclasses.replace(s, file=f) for f, s in kept.items() if s is not None}
     df = _frame(rows)
     problems.sort(key=lambda p: (not p.excluded, p.file))
-    table = TrialTable(data_dir, df, problems, files_read=len(finished), seconds=time.perf_counter() - t0, registry=reg)
+    table = TrialTable(data_dir, df, problems, files_read=len(finished), seconds=time.perf_counter() - t0, registry=reg,
+                       series=series)
     if require and df.empty:
         kinds = sorted({p.kind for p in problems if p.excluded})
         extra = f"; found only: {', '.join(kinds)} files" if kinds else ""
@@ -297,17 +318,18 @@ def _partial_problem(data_dir: Path, p: Path, reg: RegistryInfo | None) -> Trial
     )
 
 
-def _read_all(paths: list[str], workers: int | None) -> list[tuple[str, dict | None, str]]:
+def _read_all(paths: list[str], workers: int | None, *, series: bool = False) -> list[tuple[str, dict | None, str]]:
     """:func:`_read_one` of every path, in parallel processes from :data:`PARALLEL_FROM` files on."""
+    read = partial(_read_one, series=series)
     if workers is None:
         workers = min(os.cpu_count() or 1, 8) if len(paths) >= PARALLEL_FROM else 1
     if workers > 1 and len(paths) > 1:
         try:
             with ProcessPoolExecutor(max_workers=workers) as pool:
-                return list(pool.map(_read_one, paths, chunksize=max(1, len(paths) // (4 * workers))))
+                return list(pool.map(read, paths, chunksize=max(1, len(paths) // (4 * workers))))
         except (OSError, BrokenProcessPool):  # no processes here (sandbox, no /dev/shm): read in this one
             pass
-    return [_read_one(p) for p in paths]
+    return [read(p) for p in paths]
 
 
 def _candidates(
@@ -469,6 +491,7 @@ def _row(rel: str, ident: dict, md: dict[str, str], res: dict, reg: RegistryInfo
         "duration_s": m.duration_s,
         "reader": res["reader"],
         "_notes": notes,
+        "_series": res.get("series"),
     }
 
 
@@ -552,7 +575,11 @@ class TrialSeries:
 
 def trial_series(data_dir: str | Path, file: str) -> TrialSeries:
     """Read the series of one trial (``file`` relative to the data folder, as in the trials table)."""
-    log = read_log(Path(data_dir) / file)
+    return log_series(read_log(Path(data_dir) / file), file)
+
+
+def log_series(log: LogData, file: str) -> TrialSeries:
+    """The series of one trial from its read log (:func:`experiment.log.reader.read_log`)."""
     cov = log.topic(lf.TOPIC_COVARIANCE)
     lam = np.fromiter((float(p["lambda_min_info"]) for p in cov.payloads), float, len(cov))
     return TrialSeries(
