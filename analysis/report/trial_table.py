@@ -326,7 +326,8 @@ def _read_all(paths: list[str], workers: int | None, *, series: bool = False) ->
     if workers > 1 and len(paths) > 1:
         try:
             with ProcessPoolExecutor(max_workers=workers) as pool:
-                return list(pool.map(read, paths, chunksize=max(1, len(paths) // (4 * workers))))
+                # small chunks: a busy core or a long trial does not leave the other process idle at the end
+                return list(pool.map(read, paths, chunksize=max(1, len(paths) // (16 * workers))))
         except (OSError, BrokenProcessPool):  # no processes here (sandbox, no /dev/shm): read in this one
             pass
     return [read(p) for p in paths]
