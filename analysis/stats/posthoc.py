@@ -42,7 +42,7 @@ def posthoc_ttests_of(design: Design) -> pd.DataFrame:
         d = design.wide[a].to_numpy(dtype=float) - design.wide[b].to_numpy(dtype=float)
         n = d.size
         mean, sd = float(d.mean()), float(d.std(ddof=1))
-        if sd == 0.0:
+        if (d == d[0]).all():  # not sd == 0: equal differences with an inexact mean leave rounding noise
             t = p = dz = math.nan
         else:
             res = stats.ttest_rel(design.wide[a].to_numpy(dtype=float), design.wide[b].to_numpy(dtype=float))

@@ -228,7 +228,7 @@ def _sums_of_squares(design: Design) -> tuple[float, float, float, int, int, flo
     y = wide.to_numpy(dtype=float)
     grand = y.mean()
     ss_total = float(((y - grand) ** 2).sum())
-    if ss_total == 0.0:
+    if (y == y.flat[0]).all():  # not ss_total == 0: equal values with an inexact mean leave rounding noise
         raise AnalysisError(
             f"all {y.size} values of {design.dv!r} are equal ({y.flat[0]:g}): there is no variance to test"
         )
