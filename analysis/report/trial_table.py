@@ -13,6 +13,9 @@ scenario, condition or log format navstudy does not know, and files with an impo
 or negative where it cannot be).
 A data folder without a registry is analysed as found, with that caveat in the problems.
 
+The same read keeps what the report's figures plot of each analysed trial (:class:`TrialSeries`, in
+:attr:`TrialTable.series`), so no trial file is read twice.
+
 The metrics and their definitions are those of :mod:`experiment.log.metrics` (one definition for the
 analysis, ``navstudy inspect`` and replay).
 """
@@ -250,12 +253,16 @@ def trial_files(data_dir: Path) -> tuple[list[Path], list[Path]]:
     return sorted(root.rglob("*.mcap")), sorted(root.rglob("*.mcap.partial"))
 
 
-def read_trials(data_dir: str | Path, *, workers: int | None = None, require: bool = True) -> TrialTable:
+def read_trials(
+    data_dir: str | Path, *, workers: int | None = None, require: bool = True, series: bool = True
+) -> TrialTable:
     """Read every trial of a data folder (module docstring) into a :class:`TrialTable`.
 
     ``workers``: processes used to read the files (default: up to 8, one per CPU, from
     :data:`PARALLEL_FROM` files on; 1 = in this process). ``require``: raise :class:`AnalysisError`
-    when no trial can be analysed (the exact message :data:`NO_TRIALS`). A registry that exists but
+    when no trial can be analysed (the exact message :data:`NO_TRIALS`). ``series``: keep the figures'
+    series of the analysed trials from this read (:attr:`TrialTable.series`; up to
+    :data:`KEEP_SERIES_UP_TO` files; False: metrics only). A registry that exists but
     cannot be read is an :class:`AnalysisError` too (withdrawals could not be honoured).
     """
     data_dir = check_data_dir(data_dir)
@@ -263,7 +270,7 @@ def read_trials(data_dir: str | Path, *, workers: int | None = None, require: bo
     finished, partial = trial_files(data_dir)
     reg = _usable_registry(data_dir)
     problems = [_partial_problem(data_dir, p, reg) for p in partial]
-    results = _read_all([str(p) for p in finished], workers, series=len(finished) <= KEEP_SERIES_UP_TO)
+    results = _read_all([str(p) for p in finished], workers, series=series and len(finished) <= KEEP_SERIES_UP_TO)
     candidates = _candidates(data_dir, results, problems, reg)
     rows = _select(candidates, problems, reg)
     if reg is not None:

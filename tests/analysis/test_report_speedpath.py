@@ -65,9 +65,12 @@ def test_one_or_two_readers_give_the_same_table(data):
 
 
 def test_beyond_the_limit_the_series_are_read_again(data, monkeypatch):
+    metrics_only = read_trials(data, workers=1, series=False)
+    assert metrics_only.series == {}
     monkeypatch.setattr(trial_table, "KEEP_SERIES_UP_TO", 0)
     table = read_trials(data, workers=1)
     assert table.series == {}
+    pd.testing.assert_frame_equal(table.trials, metrics_only.trials)
     file = table.trials["file"].iloc[0]
     _same_series(table.series_of(file), trial_series(data, file))
 
