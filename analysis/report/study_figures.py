@@ -48,11 +48,6 @@ class StudyFigures:
     preferences: figures.Saved | None = None
     files: list[Path] = field(default_factory=list)
 
-    def save(self, fig, stem: str) -> figures.Saved:
-        saved = figures.save(fig, self.out_dir, stem)
-        self.files += [saved.png, saved.svg]
-        return saved
-
 
 @dataclass(frozen=True)
 class FigureJob:
