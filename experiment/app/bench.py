@@ -7,7 +7,8 @@ Measured at the protocol defaults (``protocols/power_grid.toml``) on one core:
   differences (2 × 2N Gramian evaluations, the naive way); their ratio and relative difference;
 * ``operator_act_us_*`` — one step of the simulated operator (its device's ``read``) during that trial;
 * ``realtime_factor`` — simulated seconds per wall second of a closed-loop trial with a simulated
-  operator, no recording; ``realtime_factor_recorded`` — the same writing its MCAP file.
+  operator, no recording; ``realtime_factor_recorded`` — the same writing its MCAP file (each the best of
+  two runs, alternated); ``recorded_over_unrecorded`` their ratio.
 * the live device loop (device thread period, paced-loop jitter, watchdog): :mod:`experiment.app.bench_live`.
 Times are wall-clock (time.perf_counter_ns), after a warm-up (numba compilation is not counted).
 """
@@ -55,16 +56,8 @@ class _TimedDevice:
         return getattr(self.device, attr)
 
 
-def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: float = 10.0,
-                  scale: bool = False) -> dict:
-    """Run every measurement; returns the JSON-ready dict (microseconds unless named otherwise).
-    ``live_seconds``: length of the paced trial of :mod:`experiment.app.bench_live`; ``scale``: also the
-    measurements of :mod:`experiment.app.bench_scale` (metrics-only trials, cold start, Dask speed-up)."""
-    from experiment.app.bench_live import live_benchmark
-    from experiment.devices import SimulatedDevice
-    from experiment.operators.population import sample_operator_params
-    from experiment.trial import run_trial
-
+def _step_and_gradient(steps: int, gradient_repeats: int) -> dict:
+    """The control step (``plant.advance``) and the gradient, analytic and by central differences."""
     protocol = load_protocol("power_grid")
     ctrl = Controller(controller_config(protocol))
     plant = plant_config(protocol)
@@ -81,13 +74,8 @@ def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: 
         a = 0.3 * state.t
         advance(ctrl, plant, state, np.array([0.1 * np.cos(a), 0.1 * np.sin(a)]), cond, rng)
 
-    step = _timed(one_step, steps)
-    analytic = _timed(lambda: ctrl.log_schatten_and_gradient(X, b_now, P_inv), gradient_repeats)
-
     def finite_differences() -> np.ndarray:
-        h = 1e-6
-        g = np.empty(X.size)
-        flat = X.reshape(-1)
+        h, flat, g = 1e-6, X.reshape(-1), np.empty(X.size)
         for i in range(X.size):
             e = np.zeros(X.size)
             e[i] = h
@@ -96,41 +84,68 @@ def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: 
             g[i] = (plus - minus) / (2 * h)
         return g
 
+    step = _timed(one_step, steps)
+    analytic = _timed(lambda: ctrl.log_schatten_and_gradient(X, b_now, P_inv), gradient_repeats)
     fd_times = _timed(finite_differences, max(10, gradient_repeats // 10))
-    g_analytic = ctrl.log_schatten_and_gradient(X, b_now, P_inv)[1]
-    g_fd = finite_differences()
-    rel = float(np.linalg.norm(g_analytic - g_fd) / np.linalg.norm(g_fd))
-
-    short = protocol  # a closed-loop trial at the defaults, the simulated operator at the handle
-    dev = _TimedDevice(SimulatedDevice(sample_operator_params(1), "power_grid", 1))
-    res = run_trial(short, "CG-H", 1, dev)
-    realtime = res.realtime_factor
-    operator_us = np.asarray(dev.read_us)
-    with tempfile.TemporaryDirectory() as tmp:
-        dev = SimulatedDevice(sample_operator_params(1), "power_grid", 1)
-        rec = run_trial(short, "CG-H", 1, dev, out=Path(tmp) / "bench.mcap", fsync=False)
-        size = rec.path.stat().st_size
-        realtime_rec = rec.realtime_factor
-        minutes = rec.outcome["duration_s"] / 60.0
-
+    g_analytic, g_fd = ctrl.log_schatten_and_gradient(X, b_now, P_inv)[1], finite_differences()
     return {
         "step_us_median": float(np.median(step)),
         "step_us_p99": float(np.percentile(step, 99)),
         "gradient_us_median": float(np.median(analytic)),
         "gradient_fd_us_median": float(np.median(fd_times)),
         "gradient_speedup": float(np.median(fd_times) / np.median(analytic)),
-        "gradient_rel_error": rel,
-        "operator_act_us_median": float(np.median(operator_us)),
-        "operator_act_us_p99": float(np.percentile(operator_us, 99)),
-        "realtime_factor": float(realtime),
-        "realtime_factor_recorded": float(realtime_rec),
-        "log_mb_per_minute": size / 1e6 / minutes,
+        "gradient_rel_error": float(np.linalg.norm(g_analytic - g_fd) / np.linalg.norm(g_fd)),
         "samples": int(ctrl.config.n_samples),
         "control_points": int(ctrl.config.n_control),
         "control_hz": float(1.0 / plant.dt),
+    }
+
+
+def _trial_numbers() -> dict:
+    """A closed-loop trial at the defaults (power_grid, CG-H, seed 1, the simulated operator): the
+    operator's step time, then the trial unrecorded and recorded, alternately twice, the best of each
+    (the same plain device in both, so the ratio compares recording and nothing else)."""
+    from experiment.devices import SimulatedDevice
+    from experiment.operators.population import sample_operator_params
+    from experiment.trial import run_trial
+
+    protocol = load_protocol("power_grid")
+
+    def device():
+        return SimulatedDevice(sample_operator_params(1), "power_grid", 1)
+
+    timed = _TimedDevice(device())
+    run_trial(protocol, "CG-H", 1, timed)
+    plain, recorded = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(2):
+            plain.append(run_trial(protocol, "CG-H", 1, device()).realtime_factor)
+            rec = run_trial(protocol, "CG-H", 1, device(), out=Path(tmp) / f"bench{i}.mcap", fsync=False)
+            recorded.append(rec.realtime_factor)
+        size, minutes = rec.path.stat().st_size, rec.outcome["duration_s"] / 60.0
+    operator_us = np.asarray(timed.read_us)
+    return {
+        "operator_act_us_median": float(np.median(operator_us)),
+        "operator_act_us_p99": float(np.percentile(operator_us, 99)),
+        "realtime_factor": float(max(plain)),
+        "realtime_factor_recorded": float(max(recorded)),
+        "log_mb_per_minute": size / 1e6 / minutes,
+        "recorded_over_unrecorded": float(max(plain) / max(recorded)),
+    }
+
+
+def run_benchmark(steps: int = 3000, gradient_repeats: int = 300, live_seconds: float = 10.0,
+                  scale: bool = False) -> dict:
+    """Run every measurement; returns the JSON-ready dict (microseconds unless named otherwise).
+    ``live_seconds``: length of the paced trial of :mod:`experiment.app.bench_live`; ``scale``: also the
+    measurements of :mod:`experiment.app.bench_scale` (metrics-only trials, cold start, Dask speed-up)."""
+    from experiment.app.bench_live import live_benchmark
+
+    return {
+        **_step_and_gradient(steps, gradient_repeats),
+        **_trial_numbers(),
         **live_benchmark(live_seconds),
         **(scale_benchmark() if scale else {}),
-        "recorded_over_unrecorded": float(realtime / realtime_rec),
         "cores": os.cpu_count(),
         "machine": platform.machine(),
         "python": platform.python_version(),
