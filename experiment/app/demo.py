@@ -360,9 +360,11 @@ def run_demo(out: Path, n_participants: int = 10, quick: bool = False, workers: 
     timings = DemoTimings()
     study_path, people = _demo_study(out) if resume else _new_study(out, n_participants, quick)
     study = load_study(study_path)
-    timings.setup = time.perf_counter() - t0
     n_workers = workers or max(1, min(os.cpu_count() or 1, len(people)))
     config = engine_config or EngineConfig(scheduler=scheduler, workers=n_workers)
+    if not config.scheduler:
+        _compile_here()
+    timings.setup = time.perf_counter() - t0
     try:
         with Engine(config) as engine:
             what = "resuming the demo study of" if resume else "navstudy demo:"
@@ -393,6 +395,16 @@ def _interrupted_message(out: Path, people: list[str], remote: bool) -> str:
             f"questionnaires, report) with: navstudy demo --resume {out}"
             + (f" — or one participant's session with: navstudy session {unfinished[0]} --data {out}"
                if unfinished else ""))
+
+
+def _compile_here() -> None:
+    """Load the trial's compiled kernels in this process, compiling them first if numba's cache has none
+    (an editable install's first run: said once on stderr), so that the local workers load them from the
+    cache instead of each compiling them in silence. About 1 s when the cache is warm."""
+    from experiment.app.precompile import announce_compilation, compile_trial_kernels
+
+    announce_compilation()
+    compile_trial_kernels(0.1)
 
 
 def study_trials(study: Any) -> int:

@@ -5,7 +5,7 @@ scenario under every condition, so exactly the specialisations a real trial uses
 trial reaches every kernel a full one does: every ``@njit(cache=True)`` function has one signature), and
 numba saves them as ``__pycache__/*.nbi`` (index) and ``*.nbc`` (code) next to each source file. The wheel's
 build step (:mod:`experiment._build`) runs it on the freshly copied sources, so the wheel ships the cache
-and the first trial after installing it loads compiled code instead of compiling for about 40 s.
+and the first trial after installing it loads compiled code instead of compiling for about a minute.
 
 numba keys that cache on a SHA-256 of the source file, the argument types, the numba version and the CPU
 (its name and features): the same sources, numba and kind of CPU hit the cache; anything else misses and
@@ -25,7 +25,7 @@ from pathlib import Path
 SHORT_TRIAL_S = 2.0
 """Simulated seconds of each warm-up trial: enough for every kernel (the first control step calls them all)."""
 
-NOTICE = "navstudy: compiling the controller once (about 40 s on a laptop); it is cached for later runs"
+NOTICE = "navstudy: compiling the controller once (about a minute); it is cached for later runs"
 
 
 def cache_files(root: Path) -> list[Path]:
