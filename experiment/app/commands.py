@@ -258,7 +258,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from participants.export import export_tables
 
     try:
-        metrics = read_trials(args.data, require=False).trials  # metrics recomputed from the logs
+        metrics = read_trials(args.data, require=False, series=False).trials  # metrics recomputed from the logs
     except AnalysisError as exc:
         raise UserError(str(exc)) from None
     from participants.errors import ParticipantsError
@@ -275,10 +275,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add this package's sub-commands to the ``navstudy`` parser."""
-    from participants.cli import add_session_arguments
-
+def _add_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="a whole simulated study end to end (10 participants × 8 trials) and its report")
     p.add_argument("--out", metavar="DIR", help="the new data folder (default ./navstudy-demo-<date-time>)")
     p.add_argument("--participants", type=int, metavar="N", help="how many simulated participants (default 10)")
@@ -294,6 +291,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "system every worker sees at the same path (checked before the sessions start)")
     p.set_defaults(func=cmd_demo)
 
+
+def _add_trial(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("trial", help="run one trial and write its MCAP file")
     p.add_argument("--scenario", required=True, choices=["power_grid", "infrastructure_monitoring"])
     p.add_argument("--condition", required=True, metavar="C", help="N, CG-N, CG-V or CG-H")
@@ -311,6 +310,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the outcome as JSON (the file under 'file')")
     p.set_defaults(func=cmd_trial)
 
+
+def _add_session(sub: argparse._SubParsersAction) -> None:
+    from participants.cli import add_session_arguments
+
     p = sub.add_parser("session", help="run (or resume) a participant's counterbalanced session")
     add_session_arguments(p)
     p.add_argument("--device", default="simulated", help="input device driver (default simulated; navstudy devices)")
@@ -322,12 +325,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_station_arguments(p)
     p.set_defaults(func=cmd_session)
 
+
+def _add_devices(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("devices", help="the input-device drivers, and whether each can open here")
     p.add_argument("--device", metavar="NAME", help="check only this driver (with its --device-option values)")
     p.add_argument("--device-option", action="append", metavar="KEY=VALUE", help="an option of that driver")
     p.add_argument("--json", action="store_true", help="print the list as JSON")
     p.set_defaults(func=cmd_devices)
 
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="tidy CSVs (one row per trial, one per questionnaire answer) for JASP/R/SPSS")
     p.add_argument("data", type=Path, metavar="DATA", help="the study's data folder")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
@@ -335,6 +342,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true", help="replace tables already in --out")
     p.set_defaults(func=cmd_export)
 
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="speed of the controller and of a simulated trial")
     p.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
     p.add_argument("--force", action="store_true", help="replace an existing --json file")
@@ -344,3 +353,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--live-seconds", type=_at_least(1), default=10, metavar="S",
                    help="length of the paced trial with the fake Omega.6 (default 10 s)")
     p.set_defaults(func=cmd_bench)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add this package's sub-commands to the ``navstudy`` parser."""
+    _add_demo(sub)
+    _add_trial(sub)
+    _add_session(sub)
+    _add_devices(sub)
+    _add_export(sub)
+    _add_bench(sub)
