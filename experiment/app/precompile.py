@@ -36,17 +36,18 @@ def cache_files(root: Path) -> list[Path]:
 def compile_trial_kernels(seconds: float = SHORT_TRIAL_S) -> int:
     """Run a ``seconds``-long metrics-only trial of every scenario under every condition; returns how
     many trials ran. Kernels that are not in numba's cache yet are compiled and saved."""
-    from experiment import build_id
-    from experiment.app.pool import TrialTask, metrics_trial
     from experiment.control.conditions import CONDITIONS
+    from experiment.devices import SimulatedDevice
     from experiment.operators.population import sample_operator_params
     from experiment.protocol import SCENARIO_NAMES, load_protocol
+    from experiment.trial import run_trial
 
     trials = 0
     for scenario in SCENARIO_NAMES:
-        text = load_protocol(scenario).with_time_limit(seconds).text
-        for condition in CONDITIONS:
-            metrics_trial(TrialTask(text, condition, 1, sample_operator_params(1), 2, build_id()))
+        protocol = load_protocol(scenario).with_time_limit(seconds)
+        for condition in CONDITIONS:  # the power pool's metrics-only trial (app.pool), without its cache
+            device = SimulatedDevice(sample_operator_params(1), protocol.kind.kind, 2, label="simulated")
+            run_trial(protocol, condition, 1, device, out=None)
             trials += 1
     return trials
 
