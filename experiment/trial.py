@@ -288,17 +288,14 @@ class _Loop:
                                                          self.arrow, True))
 
     def observe(self) -> Observation:
-        """What the participant sees now (and the station's pages, when there is one): as
-        :meth:`Observation.build` makes it, the display's part taken again only when the display changed."""
+        """What the participant sees now (and the station's pages, when there is one); the display's part is
+        taken again only when the display changed."""
         s = self.state
         display = self.scen.display()
         if display is not self._display:
             self._display, self._shown_task = display, shown_task(display)
-        next_switch, tiles, visited, on = self._shown_task
-        t = float(s.t)
-        obs = Observation(t, self.dt, s.ekf.q.copy(), np.asarray(self.usr, dtype=float),
-                          np.asarray(self.ctrl.path_samples(s.ctrl), dtype=float), next_switch, tiles, visited,
-                          self.arrow, self.force, on, self.time_limit - t)
+        obs = Observation.build(s.t, self.dt, s.ekf.q.copy(), self.usr, self.ctrl.path_samples(s.ctrl), display,
+                                self.arrow, self.force, self.time_limit - s.t, shown=self._shown_task)
         if self.station is not None:
             lam = self.tally.lam[self.k - 1] if self.k else self.tally.lam_start
             self.station.publish(obs, true_pose=s.q_true, lambda_min=lam,

@@ -116,9 +116,11 @@ class Observation:
         arrow: np.ndarray | None = None,
         force: np.ndarray | None = None,
         time_left: float | None = None,
+        shown: tuple | None = None,
     ) -> Observation:
-        """An observation from a scenario ``display()`` (``PowerGridDisplay`` or ``MonitoringDisplay``)."""
-        next_switch, tiles, visited, on = shown_task(display)
+        """An observation from a scenario ``display()`` (``PowerGridDisplay`` or ``MonitoringDisplay``);
+        ``shown``: ``shown_task(display)`` when the caller has it already (the display did not change)."""
+        next_switch, tiles, visited, on = shown_task(display) if shown is None else shown
         return cls(
             float(t),
             float(dt),
