@@ -3,7 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
+
+import pytest
 
 from experiment.app import power_commands
 from experiment.app.engine import Engine, EngineConfig
@@ -40,3 +51,38 @@ def navstudy(argv: list[str]) -> int:
     except UserError as exc:
         print(f"navstudy {args.command}: error: {exc}")
         return 2
+
+
+@contextlib.contextmanager
+def external_cluster(folder: Path) -> Iterator[tuple[str, Path]]:
+    """A separately started ``dask scheduler`` (with a scheduler file) and one ``dask worker`` (one thread,
+    its working folder ``folder``), both on 127.0.0.1: yields (address, scheduler file). Only the processes
+    it started are stopped (SIGTERM, then SIGKILL after 15 s)."""
+    exe = Path(sys.executable).with_name("dask")
+    dask = str(exe) if exe.exists() else (shutil.which("dask") or pytest.skip("no `dask` command"))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address, sched_file = f"tcp://127.0.0.1:{port}", folder / "scheduler.json"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    with open(folder / "scheduler.log", "w") as slog, open(folder / "worker.log", "w") as wlog:
+        procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard",
+                                   "--scheduler-file", str(sched_file)], env=env, stdout=subprocess.DEVNULL,
+                                  stderr=slog, start_new_session=True)]
+        procs.append(subprocess.Popen([dask, "worker", address, "--nworkers", "1", "--nthreads", "1", "--host",
+                                       "127.0.0.1", "--no-dashboard", "--no-nanny"], cwd=folder, env=env,
+                                      stdout=subprocess.DEVNULL, stderr=wlog, start_new_session=True))
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        yield address, sched_file
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)

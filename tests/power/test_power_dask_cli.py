@@ -3,61 +3,26 @@
 
 import json
 import os
-import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
-from powerkit import navstudy, short_study
+from powerkit import external_cluster, navstudy, short_study
 
 from experiment import build_id
 from experiment.app.engine import Engine, EngineConfig
+from experiment.app.pool import EXPERIENCED_KIND
 
 pytestmark = pytest.mark.slow  # two Python processes start (≈ 10–20 s on a busy 2-core machine)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _dask() -> str:
-    exe = Path(sys.executable).with_name("dask")
-    return str(exe) if exe.exists() else (shutil.which("dask") or pytest.skip("no `dask` command"))
-
-
 @pytest.fixture
 def cluster(tmp_path: Path):
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    sched_file = tmp_path / "scheduler.json"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    with open(tmp_path / "scheduler.log", "w") as slog, open(tmp_path / "worker.log", "w") as wlog:
-        procs = [subprocess.Popen([_dask(), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard",
-                                   "--scheduler-file", str(sched_file)], env=env, stdout=subprocess.DEVNULL,
-                                  stderr=slog, start_new_session=True)]
-        procs.append(subprocess.Popen([_dask(), "worker", address, "--nworkers", "1", "--nthreads", "1", "--host",
-                                       "127.0.0.1", "--no-dashboard", "--no-nanny"], env=env,
-                                      stdout=subprocess.DEVNULL, stderr=wlog, start_new_session=True))
-    try:
-        deadline = time.monotonic() + 60
-        while not sched_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        yield address, sched_file
-    finally:
-        for p in reversed(procs):  # only the two processes this fixture started
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+    with external_cluster(tmp_path) as found:
+        yield found
 
 
 def test_a_tiny_power_simulation_runs_on_an_existing_cluster(tmp_path: Path, cluster, capsys):
@@ -96,8 +61,8 @@ def test_ctrl_c_stops_cleanly_and_a_second_run_goes_on(tmp_path: Path):
     os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    kept = len(list((cache / "trial").rglob("*.json")))
-    assert f"interrupted: {kept} of 48 trial tasks done and kept in {cache}" in err
+    kept = len(list((cache / EXPERIENCED_KIND).rglob("*.json")))  # the pool's trials
+    assert f"interrupted: {kept} of 48 {EXPERIENCED_KIND} tasks done and kept in {cache}" in err
     assert "Traceback" not in err
     deadline = time.monotonic() + 20  # the resource tracker and the workers may take a moment to exit
     while str(proc.pid) in subprocess.run(["ps", "-eo", "pgid="], capture_output=True, text=True).stdout.split():

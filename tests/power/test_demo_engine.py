@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from powerkit import external_cluster
 
 from experiment.app.demo import StudyRunError, run_demo
 from experiment.app.engine import Engine, EngineConfig, Job, Units, report_units
@@ -145,39 +146,11 @@ def test_an_existing_cluster_whose_workers_cannot_see_the_folder_is_refused(tmp_
             engine.check_shared_folder(tmp_path)
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def scheduler(tmp_path: Path):
     """A separately started ``dask scheduler`` and one ``dask worker`` on 127.0.0.1 (the venv's ``dask``)."""
-    import shutil
-
-    exe = Path(sys.executable).with_name("dask")
-    dask = str(exe) if exe.exists() else (shutil.which("dask") or pytest.skip("no `dask` command"))
-    address = f"tcp://127.0.0.1:{_free_port()}"
-    with open(tmp_path / "dask.log", "w") as log:
-        procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
-                                   "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)]
-        procs.append(subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
-                                       "--no-dashboard", "--no-nanny"], cwd=tmp_path, stdout=subprocess.DEVNULL,
-                                      stderr=log, start_new_session=True))
-    try:
+    with external_cluster(tmp_path) as (address, _):
         yield address
-    finally:
-        for p in reversed(procs):  # only the processes this fixture started
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
 
 
 @pytest.mark.slow
