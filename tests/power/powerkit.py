@@ -35,6 +35,19 @@ def short_study(folder: Path, limits: tuple[float, float] = (2.0, 2.0)) -> Path:
     return folder / "study.toml"
 
 
+def short_pool(folder: Path, participants: int):
+    """A power pool of ``participants`` simulated people on :func:`short_study` (3-s trials), built on a
+    :func:`thread_engine` whose cache is ``folder / "cache"``."""
+    from experiment.app.pool import PoolSpec, build_pool
+    from participants.study import load_study
+
+    study = load_study(short_study(folder / "protocols", (3.0, 3.0)))
+    spec = PoolSpec(tuple((s.name, Path(s.protocol).read_text()) for s in study.scenarios), study.conditions,
+                    study.seed, participants)
+    with thread_engine(folder / "cache") as engine:
+        return build_pool(engine, spec)
+
+
 def thread_engine(cache: Path, workers: int = 2) -> Engine:
     """A LocalCluster of ``workers`` threads in this process (127.0.0.1 only), the cache in ``cache``."""
     return Engine(EngineConfig(workers=workers, processes=False, cache_dir=cache, progress=False))

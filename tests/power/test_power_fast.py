@@ -4,20 +4,17 @@ same places — on a real small pool, on synthetic pools with ties, refused and 
 designs (constant data or columns, zero differences, zero residual, N = 3, k = 2 and 3)."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from powerkit import short_study, thread_engine
+from powerkit import short_pool
 
 from analysis.errors import AnalysisError
 from analysis.stats import power
 from analysis.stats.batched import batch_tests, row_labels
 from analysis.stats.tables import prepare, to_long
-from experiment.app.pool import PoolSpec, build_pool
 from experiment.app.studies import draw_study, fast_batch, pool_matrices, studies_batch
-from participants.study import load_study
 
 SCENARIOS = ["power_grid", "infrastructure_monitoring"]
 CONDITIONS = ["N", "CG-N", "CG-V", "CG-H"]
@@ -57,12 +54,7 @@ def _fast_share(trials, ratings, n, seed, studies) -> float:
 
 @pytest.fixture(scope="module")
 def real_pool(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("fastpool")
-    study = load_study(short_study(tmp / "protocols", (3.0, 3.0)))
-    spec = PoolSpec(tuple((s.name, Path(s.protocol).read_text()) for s in study.scenarios), study.conditions,
-                    study.seed, 6)
-    with thread_engine(tmp / "cache") as engine:
-        return build_pool(engine, spec)
+    return short_pool(tmp_path_factory.mktemp("fastpool"), 6)
 
 
 @pytest.mark.parametrize("n", [3, 4, 6])

@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from powerkit import short_study, thread_engine
+from powerkit import short_pool, thread_engine
 
 from analysis.report.measures import metric_specs
 from analysis.report.results import analyse_metric, metric_data
 from experiment.app.demo import person_seed
 from experiment.app.engine import Job, content_key
-from experiment.app.pool import PoolSpec, build_pool, metrics_trial, pool_ratings, pool_tasks
+from experiment.app.pool import build_pool, metrics_trial, pool_ratings, pool_tasks
 from experiment.app.studies import draw_study, form_study, questionnaires_of, simulate_studies, study_tests
 from experiment.devices import SimulatedDevice
 from experiment.log.metrics import compute_metrics
@@ -24,17 +24,12 @@ from experiment.operators.ratings import rate_session, rater_seed, sample_rater_
 from experiment.protocol import parse_protocol
 from experiment.trial import run_trial
 from participants.counterbalance import derive_seed, make_plans
-from participants.study import load_study
 
 
 @pytest.fixture(scope="module")
 def pool(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("pool")
-    study = load_study(short_study(tmp / "protocols", (3.0, 3.0)))
-    spec = PoolSpec(tuple((s.name, Path(s.protocol).read_text()) for s in study.scenarios), study.conditions,
-                    study.seed, 5)
-    with thread_engine(tmp / "cache") as engine:
-        return build_pool(engine, spec), tmp / "cache"
+    return short_pool(tmp, 5), tmp / "cache"
 
 
 def test_a_metrics_only_trial_has_the_metrics_the_report_recomputes_from_the_file(tmp_path: Path, pool):
